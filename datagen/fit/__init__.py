@@ -1,0 +1,1 @@
+"""Differentiable body-fit alignment and multi-view self-calibration."""

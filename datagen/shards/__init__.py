@@ -1,0 +1,1 @@
+"""Shards: atomic, checksummed, resumable on-disk training records, with a manifest and a reader."""

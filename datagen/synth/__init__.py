@@ -1,0 +1,1 @@
+"""Synthetic clothed humans: ANNY bodies, procedural garments and textures, optional scan defects."""

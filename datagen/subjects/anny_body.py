@@ -1,0 +1,99 @@
+"""The open ANNY body model (CC0 MakeHuman assets from the `anny` wheel), read by `body-models` without torch.
+
+ANNY's native frame is z up with the body facing -y. `anny_body` returns meshes already rotated into our
+y-up, facing-+z convention (ANNY_TO_YUP), in metres, with quads split into triangles.
+The model loads once per process (~1.5 s from body-models' on-disk cache, ~15 s the very first time).
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib.util
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from datagen.errors import InputError
+
+# (x, y, z) -> (x, z, -y): z up becomes y up, facing -y becomes facing +z.
+ANNY_TO_YUP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+PHENOTYPES = ("gender", "age", "muscle", "weight", "height", "proportions")
+PARAM_SHAPES = {
+    "shape": (6,),
+    "body_pose": (64, 3),
+    "head_pose": (60, 3),
+    "hand_pose": (38, 3),
+    "global_rotation": (3,),
+    "global_translation": (3,),
+}
+
+
+@dataclass(frozen=True)
+class AnnyMesh:
+    vertices: np.ndarray  # (13718, 3) float64, y up, metres
+    faces: np.ndarray  # (27420, 3) int64
+    joints: np.ndarray  # (163, 3) float64, y up
+    joint_names: tuple[str, ...]
+    pelvis_index: int  # ANNY's root joint sits at the pelvis
+
+
+def anny_assets_dir() -> str:
+    spec = importlib.util.find_spec("anny")  # found, never imported: importing anny pulls torch and warp
+    if spec is None or not spec.submodule_search_locations:
+        raise InputError("the ANNY assets are not installed; run scripts/setup (pip install --no-deps anny==0.6.2)")
+    return spec.submodule_search_locations[0]
+
+
+@functools.lru_cache(maxsize=1)
+def anny_model():
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")  # never reach for a model hub at run time
+    from body_models.anny.numpy import ANNY
+
+    return ANNY(model_path=anny_assets_dir())
+
+
+@functools.lru_cache(maxsize=1)
+def anny_triangles() -> np.ndarray:
+    quads = np.asarray(anny_model().faces, dtype=np.int64)
+    # Split each quad along its 0-2 diagonal, keeping the winding.
+    return np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]], axis=0)
+
+
+def default_params() -> dict[str, np.ndarray]:
+    """The rest (T) pose of the average body: every phenotype 0.5, all rotations zero."""
+    return {k: np.asarray(v, dtype=np.float64) for k, v in anny_model().get_rest_pose().items()}
+
+
+def check_params(params: dict[str, np.ndarray], where: str = "ANNY parameters") -> dict[str, np.ndarray]:
+    """Fill missing parameters with defaults and refuse wrong shapes or non-finite values."""
+    out = default_params()
+    for key, value in params.items():
+        if key not in PARAM_SHAPES:
+            raise InputError(f"unknown ANNY parameter '{key}' (known: {', '.join(PARAM_SHAPES)})", where)
+        value = np.asarray(value, dtype=np.float64)
+        if value.shape != PARAM_SHAPES[key]:
+            raise InputError(f"ANNY parameter '{key}' has shape {value.shape}, expected {PARAM_SHAPES[key]}", where)
+        if not np.all(np.isfinite(value)):
+            raise InputError(f"ANNY parameter '{key}' has NaN or infinite values", where)
+        out[key] = value
+    return out
+
+
+def anny_body(params: dict[str, np.ndarray], where: str = "ANNY parameters") -> AnnyMesh:
+    """Pose and shape ANNY; the result is y up, metres, facing +z."""
+    p = check_params(params, where)
+    model = anny_model()
+    verts = np.asarray(model.forward_vertices(**p), dtype=np.float64)
+    joints = np.asarray(model.forward_skeleton(**p), dtype=np.float64)[:, :3, 3]
+    return AnnyMesh(
+        vertices=verts @ ANNY_TO_YUP.T,
+        faces=anny_triangles(),
+        joints=joints @ ANNY_TO_YUP.T,
+        joint_names=tuple(model.joint_names),
+        pelvis_index=0,
+    )
+
+
+def joint_index(name: str) -> int:
+    return list(anny_model().joint_names).index(name)

@@ -23,3 +23,7 @@ class InputError(DatagenError):
 
 class ConfigError(DatagenError):
     """A recipe or config file has an unknown key or an out-of-range value."""
+
+
+class OutputError(DatagenError):
+    """The output folder cannot be written (unwritable path, disk full); nothing partial is left behind."""

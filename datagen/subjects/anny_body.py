@@ -97,3 +97,46 @@ def anny_body(params: dict[str, np.ndarray], where: str = "ANNY parameters") -> 
 
 def joint_index(name: str) -> int:
     return list(anny_model().joint_names).index(name)
+
+
+def pose_slot(name: str) -> tuple[str, int]:
+    """Which pose parameter ("body_pose" | "head_pose" | "hand_pose") and which row of it drives joint `name`."""
+    index = joint_index(name)
+    for key, joints in anny_model().pose_joint_indices.items():
+        if index in joints:
+            return key, list(joints).index(index)
+    raise InputError(f"ANNY joint '{name}' is not driven by a pose parameter (it is the root)")
+
+
+def anny_joint_transforms(params: dict[str, np.ndarray], where: str = "ANNY parameters") -> np.ndarray:
+    """The (163, 4, 4) posed joint frames, y up: rotation columns are each joint's local axes in our frame."""
+    p = check_params(params, where)
+    frames = np.asarray(anny_model().forward_skeleton(**p), dtype=np.float64)
+    out = np.zeros_like(frames)
+    out[:, :3, :3] = ANNY_TO_YUP @ frames[:, :3, :3]
+    out[:, :3, 3] = frames[:, :3, 3] @ ANNY_TO_YUP.T
+    out[:, 3, 3] = 1.0
+    return out
+
+
+def anny_body_and_rest(params: dict[str, np.ndarray], where: str = "ANNY parameters") -> tuple[AnnyMesh, AnnyMesh]:
+    """The posed body and the same body in the rest pose, sharing one (costly) phenotype blend."""
+    p = check_params(params, where)
+    model = anny_model()
+    identity = model.prepare_identity(p["shape"])
+    rest = default_params()
+    out = []
+    for q in (p, {**rest, "shape": p["shape"]}):
+        pose = {k: v for k, v in q.items() if k != "shape"}
+        verts = np.asarray(model.forward_vertices(identity=identity, **pose), dtype=np.float64)
+        joints = np.asarray(model.forward_skeleton(identity=identity, **pose), dtype=np.float64)[:, :3, 3]
+        out.append(
+            AnnyMesh(
+                vertices=verts @ ANNY_TO_YUP.T,
+                faces=anny_triangles(),
+                joints=joints @ ANNY_TO_YUP.T,
+                joint_names=tuple(model.joint_names),
+                pelvis_index=0,
+            )
+        )
+    return out[0], out[1]

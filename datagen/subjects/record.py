@@ -21,6 +21,7 @@ class ScanMesh:
     texture: np.ndarray | None = None  # (H, W, 3) uint8 sRGB
     vertex_colors: np.ndarray | None = None  # (V, 3) uint8 sRGB
     vertex_normals: np.ndarray | None = None  # (V, 3) unit, if the source had them
+    regions: np.ndarray | None = None  # (H, W) uint8 label per texel (0 = skin, 1.. = garments/hair), same UVs
 
     def transformed(self, matrix: np.ndarray) -> ScanMesh:
         """The same mesh under a similarity transform (rotation * uniform scale + translation)."""
@@ -67,10 +68,31 @@ class Subject:
     # Where it came from: source paths, units and up axis as declared or detected, loader name.
     provenance: dict[str, str] = field(default_factory=dict)
 
+    def transformed(self, matrix: np.ndarray, frame: str) -> Subject:
+        """Scan and body under a similarity transform; `source_to_frame` composes so outputs still map back."""
+        return replace(
+            self,
+            scan=self.scan.transformed(matrix),
+            body=self.body.transformed(matrix),
+            source_to_frame=np.asarray(matrix, dtype=np.float64) @ self.source_to_frame,
+            frame=frame,
+        )
+
 
 def apply_transform(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
     points = np.asarray(points, dtype=np.float64)
     return points @ matrix[:3, :3].T + matrix[:3, 3]
+
+
+def invert_similarity(matrix: np.ndarray) -> np.ndarray:
+    """Exact inverse of s*R + t (R orthonormal): (R^T / s) and -(R^T / s) t, better conditioned than inv()."""
+    linear = np.asarray(matrix, dtype=np.float64)[:3, :3]
+    scale_sq = abs(np.linalg.det(linear)) ** (2.0 / 3.0)  # s^2, since det(sR) = +-s^3
+    inverse_linear = linear.T / scale_sq
+    out = np.eye(4)
+    out[:3, :3] = inverse_linear
+    out[:3, 3] = -inverse_linear @ np.asarray(matrix, dtype=np.float64)[:3, 3]
+    return out
 
 
 def rotate_normals(matrix: np.ndarray, normals: np.ndarray) -> np.ndarray:

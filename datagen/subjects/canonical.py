@@ -1,0 +1,168 @@
+"""The canonical frame (docs/conventions.md): y up, metres, origin x/z at the body's pelvis, y at the scan's
+bounding-box middle. A subject moves there by one similarity transform, stored as `source_to_frame`.
+
+Units and up axis come from the manifest when it declares them, else they are guessed from the scan:
+up is whichever of y and z the scan is longer along (x is up in no convention we meet), and the unit is
+the one that makes the scan's height closest to a person's. Before a subject is used, its body fit must
+agree with its scan (median body-to-scan distance and height ratio); a misaligned fit, a known THUman2.0
+failure, is an InputError with the figures rather than a silently wrong sample.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import igl
+import numpy as np
+
+from datagen.errors import InputError
+from datagen.subjects.anny_body import ANNY_TO_YUP
+from datagen.subjects.record import Subject, invert_similarity
+
+UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+# The common z-up convention (z up, facing -y; ANNY's too) -> y up, facing +z: (x, y, z) -> (x, z, -y).
+Z_UP_TO_Y_UP = ANNY_TO_YUP
+TYPICAL_HEIGHT_M = 1.5  # the unit guess picks the unit that puts the scan's height nearest this (in log scale)
+PLAUSIBLE_HEIGHT_M = (0.2, 3.0)
+DEFAULT_FIT_TOLERANCE_M = 0.05  # median body-vertex-to-scan distance
+DEFAULT_HEIGHT_TOLERANCE = 0.15  # body height / scan height must lie within 1 -+ this
+_FIT_SAMPLES = 3000  # body vertices measured (evenly strided); the median is stable long before all 10k
+
+
+@dataclass(frozen=True)
+class FrameChoice:
+    units: str
+    units_guessed: bool
+    up: str
+    up_guessed: bool
+    height_m: float  # the scan's extent along the up axis
+
+
+@dataclass(frozen=True)
+class FitAgreement:
+    median_distance_m: float  # median distance from body vertices to the scan surface
+    body_height_m: float
+    scan_height_m: float
+
+    @property
+    def height_ratio(self) -> float:
+        return self.body_height_m / max(self.scan_height_m, 1e-12)
+
+
+def guess_up(vertices: np.ndarray) -> str:
+    extent = np.ptp(vertices, axis=0)
+    return "z" if extent[2] > extent[1] else "y"
+
+
+def guess_units(height: float) -> str:
+    """The unit whose height in metres is nearest a typical person's, on a log scale."""
+    if not height > 0:
+        return "m"
+    return min(UNIT_SCALE, key=lambda u: abs(math.log(height * UNIT_SCALE[u] / TYPICAL_HEIGHT_M)))
+
+
+def up_rotation(up: str) -> np.ndarray:
+    return np.eye(3) if up == "y" else Z_UP_TO_Y_UP
+
+
+def choose_frame(subject: Subject, units: str | None = None, up: str | None = None) -> FrameChoice:
+    """Units and up axis: the arguments, else the manifest's (provenance), else guessed from the scan."""
+    scan_path = subject.provenance.get("scan", subject.id)
+    up = up or subject.provenance.get("up") or None
+    up_guessed = up is None
+    up = up or guess_up(subject.scan.vertices)
+    if up not in ("y", "z"):
+        raise InputError(f"up axis '{up}' is not 'y' or 'z'", subject.provenance.get("manifest", scan_path))
+    height = float(np.ptp(subject.scan.vertices @ up_rotation(up)[1], axis=0))
+    units = units or subject.provenance.get("units") or None
+    units_guessed = units is None
+    units = units or guess_units(height)
+    if units not in UNIT_SCALE:
+        raise InputError(f"units '{units}' are not one of {', '.join(UNIT_SCALE)}",
+                         subject.provenance.get("manifest", scan_path))
+    height_m = height * UNIT_SCALE[units]
+    low, high = PLAUSIBLE_HEIGHT_M
+    if units_guessed and not low <= height_m <= high:
+        raise InputError(f"scan is {height:.4g} units tall along {up}, not a person's height in m, cm or mm; "
+                         "declare units (and up) in subject.toml", scan_path)
+    return FrameChoice(units, units_guessed, up, up_guessed, height_m)
+
+
+def canonical_transform(subject: Subject, frame: FrameChoice) -> np.ndarray:
+    """The 4x4 from source coordinates: rotate up to +y, scale to metres, move the origin (see module doc)."""
+    if subject.frame != "source":
+        raise ValueError(f"subject {subject.id} is already in frame '{subject.frame}'")
+    linear = up_rotation(frame.up) * UNIT_SCALE[frame.units]
+    scan = subject.scan.vertices @ linear.T
+    body = subject.body.vertices @ linear.T
+    pelvis = subject.body.pelvis
+    centre = np.median(body, axis=0) if pelvis is None else linear @ pelvis
+    matrix = np.eye(4)
+    matrix[:3, :3] = linear
+    matrix[:3, 3] = [-centre[0], -0.5 * (scan[:, 1].min() + scan[:, 1].max()), -centre[2]]
+    return matrix
+
+
+def fit_agreement(scan_vertices: np.ndarray, scan_faces: np.ndarray, body_vertices: np.ndarray) -> FitAgreement:
+    """How well a body fit sits in its scan, both given y up in metres."""
+    stride = max(1, len(body_vertices) // _FIT_SAMPLES)
+    points = np.ascontiguousarray(body_vertices[::stride], dtype=np.float64)
+    squared, _, _ = igl.point_mesh_squared_distance(
+        points, np.ascontiguousarray(scan_vertices, dtype=np.float64), np.ascontiguousarray(scan_faces, dtype=np.int64)
+    )
+    return FitAgreement(
+        median_distance_m=float(np.sqrt(np.median(squared))),
+        body_height_m=float(np.ptp(body_vertices[:, 1])),
+        scan_height_m=float(np.ptp(scan_vertices[:, 1])),
+    )
+
+
+def check_fit(agreement: FitAgreement, path: str | Path, fit_tolerance: float = DEFAULT_FIT_TOLERANCE_M,
+              height_tolerance: float = DEFAULT_HEIGHT_TOLERANCE) -> None:
+    if not agreement.median_distance_m <= fit_tolerance:
+        raise InputError(f"body fit is {agreement.median_distance_m:.3f} m from the scan (median); "
+                         f"max allowed {fit_tolerance:g} (loosen with --fit-tolerance)", path)
+    if not abs(agreement.height_ratio - 1.0) <= height_tolerance:
+        raise InputError(f"body fit is {agreement.body_height_m:.3f} m tall but the scan is "
+                         f"{agreement.scan_height_m:.3f} m (ratio {agreement.height_ratio:.2f}); "
+                         f"max allowed difference {height_tolerance:.0%}", path)
+
+
+def to_canonical(
+    subject: Subject,
+    *,
+    fit_tolerance: float = DEFAULT_FIT_TOLERANCE_M,
+    height_tolerance: float = DEFAULT_HEIGHT_TOLERANCE,
+    units: str | None = None,
+    up: str | None = None,
+) -> Subject:
+    """The subject in the canonical frame, its fit checked; provenance records the units, up axis and figures."""
+    frame = choose_frame(subject, units, up)
+    out = subject.transformed(canonical_transform(subject, frame), "canonical")
+    agreement = fit_agreement(out.scan.vertices, out.scan.faces, out.body.vertices)
+    check_fit(agreement, subject.provenance.get("body", subject.id), fit_tolerance, height_tolerance)
+    provenance = dict(subject.provenance)
+    provenance.update(
+        units=frame.units,
+        units_from="guessed" if frame.units_guessed else "declared",
+        up=frame.up,
+        up_from="guessed" if frame.up_guessed else "declared",
+        height_m=f"{frame.height_m:.4f}",
+        body_scan_median_m=f"{agreement.median_distance_m:.4f}",
+        body_scan_height_ratio=f"{agreement.height_ratio:.4f}",
+    )
+    return replace(out, provenance=provenance)
+
+
+def canonical_to_source(subject: Subject) -> np.ndarray:
+    """The 4x4 that maps this subject's (canonical) coordinates back to its source file's."""
+    return invert_similarity(subject.source_to_frame)
+
+
+def from_canonical(subject: Subject) -> Subject:
+    """The subject back in its source file's coordinates (frame "source", identity transform)."""
+    back = subject.transformed(canonical_to_source(subject), "source")
+    return replace(back, source_to_frame=np.eye(4))
+

@@ -1,0 +1,12 @@
+"""Per-subject random generators derived from the recipe seed, so samples never depend on run order."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from datagen.render.views import subject_seed  # the one stable subject hash (the renderer seeds views by it)
+
+
+def sample_rng(seed: int, subject_id: str, sample_set: int) -> np.random.Generator:
+    """The generator for sample set `sample_set` of one subject: default_rng([seed, subject_seed(id), k])."""
+    return np.random.default_rng([int(seed), subject_seed(subject_id), int(sample_set)])

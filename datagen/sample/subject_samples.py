@@ -1,0 +1,111 @@
+"""All sample sets of one subject: G_s and G_o with labels and body features, as shard-ready arrays.
+
+Every query runs once per subject over the points of all sample sets together, because building the
+winding-number tree of a ~300k-face scan costs more than the queries themselves.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from datagen.sample.body_features import BODY_NORMAL_METHOD, BODY_SDF_METHOD, body_features
+from datagen.sample.labels import LABEL_METHOD, inside_labels
+from datagen.sample.seeding import sample_rng
+from datagen.sample.settings import SampleSettings
+from datagen.sample.surface import SurfaceSampler, vertex_normals
+from datagen.subjects.record import Subject
+
+# Keys of one sample set as stored in shards (the trainer's contract) plus the closest body points.
+SAMPLE_KEYS = (
+    "surface_points",
+    "surface_normals",
+    "surface_body_sdf",
+    "surface_body_normals",
+    "surface_body_closest_points",
+    "occupancy_points",
+    "occupancy_labels",
+    "occupancy_body_sdf",
+    "occupancy_body_normals",
+    "occupancy_body_closest_points",
+)
+
+
+@dataclass(frozen=True)
+class SubjectSamples:
+    sets: list[dict[str, np.ndarray]]  # one dict per sample set, float32 / uint8 arrays
+    info: dict  # methods, sigma and box in metres, body height: saved in the shard's metadata
+
+
+def body_height(subject: Subject) -> float:
+    """The body fit's extent along y (canonical frame: y up, metres)."""
+    ys = np.asarray(subject.body.vertices)[:, 1]
+    return float(ys.max() - ys.min())
+
+
+def occupancy_box(scan_vertices: np.ndarray, padding: float) -> tuple[np.ndarray, np.ndarray]:
+    return scan_vertices.min(axis=0) - padding, scan_vertices.max(axis=0) + padding
+
+
+def sample_subject(subject: Subject, settings: SampleSettings, seed: int) -> SubjectSamples:
+    """`settings.sample_sets` independent sets, set k drawn from default_rng([seed, subject hash, k])."""
+    scan_v = np.asarray(subject.scan.vertices, dtype=np.float64)
+    scan_f = np.asarray(subject.scan.faces, dtype=np.int64)
+    height = body_height(subject)
+    sigma = settings.sigma_rel * height
+    lo, hi = occupancy_box(scan_v, settings.bbox_padding_rel * height)
+    normals_at_vertices, normal_source = vertex_normals(scan_v, scan_f, subject.scan.vertex_normals)
+    sampler = SurfaceSampler(scan_v, scan_f, normals_at_vertices)
+    n_uniform = int(round(settings.occupancy_points * settings.uniform_fraction))
+    n_near = settings.occupancy_points - n_uniform
+
+    surface, occupancy = [], []
+    for k in range(settings.sample_sets):
+        rng = sample_rng(seed, subject.id, k)
+        g_s = sampler.sample(settings.surface_points, rng)
+        near = sampler.sample(n_near, rng)
+        offsets = rng.normal(0.0, sigma, n_near)
+        uniform = rng.uniform(lo, hi, size=(n_uniform, 3))
+        g_o = np.concatenate([near.points + offsets[:, None] * near.normals, uniform])
+        surface.append(g_s)
+        occupancy.append(g_o[rng.permutation(len(g_o))])  # mixed, so any prefix is a fair subset
+
+    all_occ = np.concatenate(occupancy)
+    labels = inside_labels(scan_v, scan_f, all_occ)
+    queries = np.concatenate([np.concatenate([g.points for g in surface]), all_occ])
+    feats = body_features(subject.body.vertices, subject.body.faces, queries)
+
+    sets = []
+    n_s, n_o, n_sets = settings.surface_points, settings.occupancy_points, settings.sample_sets
+    for k in range(n_sets):
+        s_rows = slice(k * n_s, (k + 1) * n_s)
+        o_rows = slice(n_sets * n_s + k * n_o, n_sets * n_s + (k + 1) * n_o)
+        sets.append(
+            {
+                "surface_points": surface[k].points.astype(np.float32),
+                "surface_normals": surface[k].normals.astype(np.float32),
+                "surface_body_sdf": feats.sdf[s_rows].astype(np.float32),
+                "surface_body_normals": feats.normals[s_rows].astype(np.float32),
+                "surface_body_closest_points": feats.closest_points[s_rows].astype(np.float32),
+                "occupancy_points": occupancy[k].astype(np.float32),
+                "occupancy_labels": labels[k * n_o : (k + 1) * n_o].astype(np.uint8),
+                "occupancy_body_sdf": feats.sdf[o_rows].astype(np.float32),
+                "occupancy_body_normals": feats.normals[o_rows].astype(np.float32),
+                "occupancy_body_closest_points": feats.closest_points[o_rows].astype(np.float32),
+            }
+        )
+    info = {
+        "frame": "canonical (y up, metres, faces +z)",
+        "body_height_m": height,
+        "sigma_m": sigma,
+        "occupancy_box_m": [lo.tolist(), hi.tolist()],
+        "occupancy_near_surface": n_near,
+        "occupancy_uniform": n_uniform,
+        "surface_normals": normal_source,
+        "occupancy_labels": LABEL_METHOD,
+        "body_sdf": BODY_SDF_METHOD,
+        "body_normals": BODY_NORMAL_METHOD,
+        "rng": "numpy default_rng([recipe seed, datagen.render.views.subject_seed(id), sample set k])",
+    }
+    return SubjectSamples(sets=sets, info=info)

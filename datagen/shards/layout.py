@@ -1,0 +1,66 @@
+"""Names in a shard folder. One tar per subject, webdataset-compatible member names, plus its index.
+
+SHARDS/
+  manifest.json            written last of all: recipe, seed, versions, every shard's counts and SHA-256
+  {id}.tar                 members (webdataset key = path up to the basename's first dot):
+    {id}/subject.json          per-subject metadata (views, yaws, body height, sampling methods)
+    {id}/subject.body.npz      body mesh: vertices float32 (Nb, 3), faces uint16 (int32 past 65,535 vertices)
+    {id}/subject.samples_{k:03d}.npz   sample set k (datagen.sample.subject_samples.SAMPLE_KEYS)
+    {id}/view_{i:04d}.rgb.png|jpg      shaded image, 8-bit sRGB
+    {id}/view_{i:04d}.mask.png         anti-aliased coverage, 8-bit
+    {id}/view_{i:04d}.json             camera (datagen.render.camera.Camera.to_dict) + variation values
+    {id}/view_{i:04d}.{aov}.exr        optional float AOVs
+  {id}.index.json          member offsets, sizes and SHA-256, the tar's size and SHA-256: the completion
+                           marker, written after the tar is in place
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from datagen.errors import InputError
+
+SHARD_FORMAT = "datagen-shard/1"
+MANIFEST_FORMAT = "datagen-shards/1"
+MANIFEST_NAME = "manifest.json"
+LOCK_NAME = ".bake.lock"
+SHARD_SUFFIX = ".tar"
+INDEX_SUFFIX = ".index.json"
+_SAFE_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
+
+
+def check_subject_id(subject_id: str) -> str:
+    """Ids become file names: letters, digits, '.', '_' and '-' only, at most 100 characters."""
+    if not _SAFE_ID.match(subject_id):
+        raise InputError(f"subject id {subject_id!r} cannot be a file name (use letters, digits, . _ -)")
+    return subject_id
+
+
+def shard_path(folder: Path, subject_id: str) -> Path:
+    return folder / f"{subject_id}{SHARD_SUFFIX}"
+
+
+def index_path(folder: Path, subject_id: str) -> Path:
+    return folder / f"{subject_id}{INDEX_SUFFIX}"
+
+
+def index_for_shard(shard: Path) -> Path:
+    return shard.with_name(shard.name[: -len(SHARD_SUFFIX)] + INDEX_SUFFIX)
+
+
+def subject_member(subject_id: str) -> str:
+    return f"{subject_id}/subject.json"
+
+
+def body_member(subject_id: str) -> str:
+    return f"{subject_id}/subject.body.npz"
+
+
+def samples_member(subject_id: str, k: int) -> str:
+    return f"{subject_id}/subject.samples_{k:03d}.npz"
+
+
+def view_member(subject_id: str, i: int, part: str) -> str:
+    """part: 'rgb.png', 'rgb.jpg', 'mask.png', 'json' or '{aov}.exr'."""
+    return f"{subject_id}/view_{i:04d}.{part}"

@@ -1,0 +1,175 @@
+"""Read shards: random access by subject, one shard at a time for streaming workers, cheap single views.
+
+Every read opens the file, reads one member at its indexed offset and closes it, so no file handle is
+shared across a fork (readers opened before a fork gave corrupted reads in workers, issue 4) and a view
+decodes without touching the other views. Verification is separate (`verify()`), not on every read.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from datagen.errors import InputError
+from datagen.render.camera import Camera
+from datagen.shards import encode, layout
+
+
+@dataclass(frozen=True)
+class View:
+    index: int
+    yaw_deg: float
+    pitch_deg: float
+    camera: Camera
+    rgb: np.ndarray  # (H, W, 3) uint8
+    mask: np.ndarray  # (H, W) float32 in [0, 1], anti-aliased coverage
+    variation: dict
+    aovs: dict[str, np.ndarray]  # only when asked for: view(i, aovs=True)
+
+
+class SubjectRecord:
+    """One subject's shard, located by its index; members are read on demand."""
+
+    def __init__(self, index_file: str | Path):
+        self.index_file = Path(index_file)
+        try:
+            self.index = encode.decode_json(self.index_file.read_bytes())
+        except (OSError, ValueError) as e:
+            raise InputError(f"cannot read the shard index ({e})", self.index_file) from None
+        self.path = self.index_file.with_name(self.index["shard"])
+        self.id: str = self.index["subject"]
+        self._members = {m["name"]: m for m in self.index["members"]}
+
+    def read_member(self, name: str) -> bytes:
+        m = self._members.get(name)
+        if m is None:
+            raise KeyError(f"{self.path}: no member {name!r}")
+        with open(self.path, "rb") as f:
+            f.seek(m["offset"])
+            data = f.read(m["size"])
+        if len(data) != m["size"]:
+            raise InputError(f"truncated shard: member {name} ends past the end of the file", self.path)
+        return data
+
+    @functools.cached_property
+    def meta(self) -> dict:
+        return encode.decode_json(self.read_member(layout.subject_member(self.id)))
+
+    @property
+    def num_views(self) -> int:
+        return int(self.meta["num_views"])
+
+    @property
+    def yaws_deg(self) -> np.ndarray:
+        return np.asarray(self.meta["yaws_deg"], dtype=np.float64)
+
+    @property
+    def num_sample_sets(self) -> int:
+        return int(self.meta["num_sample_sets"])
+
+    @property
+    def body_height(self) -> float:
+        return float(self.meta["samples"]["body_height_m"])
+
+    @functools.cached_property
+    def _body(self) -> dict[str, np.ndarray]:
+        return encode.decode_npz(self.read_member(layout.body_member(self.id)))
+
+    @property
+    def body_vertices(self) -> np.ndarray:
+        return self._body["vertices"]
+
+    @property
+    def body_faces(self) -> np.ndarray:
+        return self._body["faces"].astype(np.int32)  # stored as uint16 where the indices fit
+
+    def samples(self, k: int) -> dict[str, np.ndarray]:
+        if not 0 <= k < self.num_sample_sets:
+            raise IndexError(f"{self.id}: sample set {k} out of range (has {self.num_sample_sets})")
+        return encode.decode_npz(self.read_member(layout.samples_member(self.id, k)))
+
+    def view_meta(self, i: int) -> dict:
+        return encode.decode_json(self.read_member(layout.view_member(self.id, self._view_no(i), "json")))
+
+    def view(self, i: int, aovs: bool = False) -> View:
+        i = self._view_no(i)
+        meta = self.view_meta(i)
+        ext = "rgb.jpg" if self.meta["image_format"] == "jpeg" else "rgb.png"
+        rgb = encode.decode_image(self.read_member(layout.view_member(self.id, i, ext)))
+        mask = encode.decode_mask(self.read_member(layout.view_member(self.id, i, "mask.png")))
+        floats = {}
+        if aovs:
+            for name in meta["aovs"]:
+                floats[name] = encode.decode_exr(
+                    self.read_member(layout.view_member(self.id, i, f"{name}.exr"))
+                )
+        return View(
+            index=i,
+            yaw_deg=float(meta["yaw_deg"]),
+            pitch_deg=float(meta["pitch_deg"]),
+            camera=Camera.from_dict(meta["camera"]),
+            rgb=rgb,
+            mask=mask,
+            variation=meta["variation"],
+            aovs=floats,
+        )
+
+    def _view_no(self, i: int) -> int:
+        if not 0 <= i < self.num_views:
+            raise IndexError(f"{self.id}: view {i} out of range (has {self.num_views})")
+        return int(i)
+
+    def __repr__(self) -> str:
+        return f"SubjectRecord({self.id!r}, {self.path})"
+
+
+class ShardDataset:
+    """A finished shard folder (one with manifest.json). Split `shard_paths` across loader workers."""
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+        manifest_file = self.root / layout.MANIFEST_NAME
+        if not manifest_file.is_file():
+            raise InputError(
+                f"no {layout.MANIFEST_NAME}: not a finished shard folder (bake it, or resume the bake)",
+                self.root,
+            )
+        try:
+            self.manifest: dict = encode.decode_json(manifest_file.read_bytes())
+        except ValueError as e:
+            raise InputError(f"manifest is not valid JSON ({e})", manifest_file) from None
+        self._shards = {s["subject"]: s for s in self.manifest["shards"]}
+
+    @property
+    def subject_ids(self) -> list[str]:
+        return sorted(self._shards)
+
+    @property
+    def shard_paths(self) -> list[Path]:
+        return [self.root / self._shards[sid]["shard"] for sid in self.subject_ids]
+
+    def subject(self, subject_id: str) -> SubjectRecord:
+        entry = self._shards.get(subject_id)
+        if entry is None:
+            raise KeyError(f"{self.root}: no subject {subject_id!r}")
+        return SubjectRecord(self.root / entry["index"])
+
+    def iter_shard(self, path: str | Path) -> Iterator[SubjectRecord]:
+        """The records of one shard file, in order (one subject per shard in this format)."""
+        yield SubjectRecord(layout.index_for_shard(Path(path)))
+
+    def __iter__(self) -> Iterator[SubjectRecord]:
+        for path in self.shard_paths:
+            yield from self.iter_shard(path)
+
+    def __len__(self) -> int:
+        return len(self._shards)
+
+    def verify(self):
+        from datagen.shards.verify import verify_shards
+
+        return verify_shards(self.root)

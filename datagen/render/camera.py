@@ -93,9 +93,28 @@ class Camera:
         )
         return to_pixels @ self.world_to_camera()
 
+    def ndc_calibration(self) -> np.ndarray:
+        """4x4 mapping homogeneous world points to (ndc x, ndc y, depth, 1): `ndc()` of `calibration()`.
+
+        Resolution-free, so a trainer can resize the image without touching the matrix (orthographic only).
+        """
+        to_ndc = np.array(
+            [
+                [2.0 / self.width, 0.0, 0.0, -1.0],
+                [0.0, 2.0 / self.height, 0.0, -1.0],
+                [0.0, 0.0, 1.0, 0.0],
+                [0.0, 0.0, 0.0, 1.0],
+            ]
+        )
+        return to_ndc @ self.calibration()
+
     def to_camera(self, points: np.ndarray) -> np.ndarray:
         w2c = self.world_to_camera()
         return np.asarray(points, dtype=np.float64) @ w2c[:3, :3].T + w2c[:3, 3]
+
+    def normals_to_camera(self, normals: np.ndarray) -> np.ndarray:
+        """World-frame directions (N, 3) -> camera space (rotation only; unit length kept)."""
+        return np.asarray(normals, dtype=np.float64) @ self.rotation()
 
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World points (N, 3) -> pixel coordinates (N, 2) as (u, v) and depth (N,)."""

@@ -1,0 +1,102 @@
+"""The loose output of `datagen render`: a folder of files per subject that a person can open.
+
+Per view `view_NNN` (`view_NNN_vK` for further albedo variants):
+  view_NNN.rgb.png        uint8 sRGB, premultiplied over black
+  view_NNN.mask.png       0/255: the pixel centre sees the subject (where the AOVs are defined)
+  view_NNN.alpha.png      8-bit anti-aliased coverage of the RGB samples
+  view_NNN.{aov}.exr      each AOV the recipe lists (albedo RGB, normal XYZ as RGB, depth Y, position RGB);
+                          depth/position float32, albedo/normal half (datagen.shards.encode)
+  view_NNN.body_{mask.png,depth.exr,normal.exr}   with body_aovs
+  view_NNN.json           camera, variation values, conventions, file names: written LAST, so a view whose
+                          JSON exists is complete (a crash leaves at most temporaries, never a torn file).
+Every file is written under a temporary name and renamed into place (datagen.shards.atomic).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from datagen.errors import OutputError
+from datagen.render.result import ViewRender
+from datagen.shards.atomic import atomic_write_bytes
+from datagen.shards.encode import encode_exr, encode_json, encode_mask, encode_png
+
+
+def view_files(view: ViewRender, exr_compression: str = "zip") -> dict[str, bytes]:
+    """File name -> bytes for one view, the JSON last."""
+    files = {
+        f"{view.name}.rgb.png": encode_png(view.rgb),
+        f"{view.name}.mask.png": encode_png(np.where(view.mask, 255, 0).astype(np.uint8)),
+        f"{view.name}.alpha.png": encode_mask(view.alpha),
+    }
+    for name, image in sorted(view.aovs.items()):
+        files[f"{view.name}.{name}.exr"] = encode_exr(name, image, exr_compression)
+    if view.body:
+        files[f"{view.name}.body_mask.png"] = encode_png(np.where(view.body["mask"], 255, 0).astype(np.uint8))
+        files[f"{view.name}.body_depth.exr"] = encode_exr("body_depth", view.body["depth"], exr_compression)
+        files[f"{view.name}.body_normal.exr"] = encode_exr("body_normal", view.body["normal"], exr_compression)
+    meta = view.metadata()
+    meta["files"] = sorted(files)
+    files[f"{view.name}.json"] = encode_json(meta)
+    return files
+
+
+def write_view(view: ViewRender, out_dir: str | Path, exr_compression: str = "zip") -> int:
+    """Write one view's files atomically; returns the bytes written."""
+    out_dir = Path(out_dir)
+    total = 0
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for name, data in view_files(view, exr_compression).items():
+            atomic_write_bytes(out_dir / name, data)
+            total += len(data)
+    except OSError as e:
+        raise OutputError(f"cannot write render output ({e.strerror or e})", out_dir) from None
+    return total
+
+
+class ViewWriter:
+    """Encodes and writes views on one background thread while the next view renders.
+
+    zlib (PNG, EXR ZIP) and the renderers' kernels run outside the GIL, so encoding overlaps rendering;
+    at most `depth` views wait in memory. `close()` waits for all and re-raises the first write error.
+    """
+
+    def __init__(self, out_dir: str | Path, exr_compression: str = "zip", depth: int = 2):
+        self.out_dir, self.exr_compression, self.depth = Path(out_dir), exr_compression, depth
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="view-writer")
+        self._pending: list[Future] = []
+        self.bytes = 0
+
+    def submit(self, view: ViewRender) -> None:
+        while len(self._pending) >= self.depth:
+            self.bytes += self._pending.pop(0).result()
+        self._pending.append(self._pool.submit(write_view, view, self.out_dir, self.exr_compression))
+
+    def close(self) -> int:
+        try:
+            while self._pending:
+                self.bytes += self._pending.pop(0).result()
+        finally:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+        return self.bytes
+
+    def __enter__(self) -> ViewWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def write_views(views: Iterable[ViewRender], out_dir: str | Path, exr_compression: str = "zip") -> list[str]:
+    """Write every view (consuming an iterator as it renders); returns the view names written."""
+    names = []
+    with ViewWriter(out_dir, exr_compression) as writer:
+        for view in views:
+            writer.submit(view)
+            names.append(view.name)
+    return names

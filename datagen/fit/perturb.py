@@ -1,0 +1,97 @@
+"""Fit perturbation as training augmentation: the exact fit, plus noisy copies a model must learn to cope with.
+
+ICON perturbed the SMPL pose by 0.05 rad on 12 joints and the betas by 0.5 (betas are unit-variance). ANNY's
+shape is 6 phenotypes in [0, 1], so its noise is in those units. A perturbed fit is stored beside the exact one;
+which one the trainer conditions on is a trainer setting. Fits that ANNY cannot re-pose (mesh-only, SMPL-X
+without a model file here) get the rigid part only, and the record says so.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from datagen.fit.body_params import DEFAULT_POSE_JOINTS, AnnyPoseShape, anny_model_to_frame
+from datagen.subjects.record import BodyFit, apply_transform
+
+
+@dataclass(frozen=True)
+class PerturbSettings:
+    """The `[perturb]` section of a recipe: noisy copies of each subject's body fit."""
+
+    enabled: bool = False
+    copies: int = 1  # perturbed fits per subject (each from its own generator)
+    joints: tuple[str, ...] = DEFAULT_POSE_JOINTS  # ANNY joints whose pose gets noise
+    pose_sigma_rad: float = 0.05  # normal noise per axis-angle component
+    shape_sigma: float = 0.05  # normal noise per ANNY phenotype (clipped to [0, 1])
+    rotation_deg: float = 2.0  # global rotation: uniform axis, angle uniform in [0, rotation_deg]
+    translation_m: float = 0.01  # global translation: uniform in a ball of this radius
+    scale: float = 0.01  # global scale: uniform in [1 - scale, 1 + scale]
+
+    def validate(self) -> tuple[str, str] | None:
+        if self.copies < 1:
+            return "copies", "must be at least 1"
+        for key in ("pose_sigma_rad", "shape_sigma", "rotation_deg", "translation_m", "scale"):
+            if getattr(self, key) < 0:
+                return key, "must be >= 0"
+        if self.rotation_deg > 180.0:
+            return "rotation_deg", "must be at most 180"
+        if self.scale >= 1.0:
+            return "scale", "must be below 1"
+        return None
+
+
+@dataclass(frozen=True)
+class PerturbedFit:
+    body: BodyFit  # the perturbed fit, same frame and topology as the exact one
+    values: dict = field(default_factory=dict)  # what was drawn (JSON-able), for the sample's metadata
+
+
+def perturb_fit(body: BodyFit, settings: PerturbSettings, rng: np.random.Generator) -> PerturbedFit:
+    """One perturbed copy of `body`; `rng` is the caller's per-subject, per-copy generator."""
+    values: dict = {"model_noise": False}
+    vertices, joints, params = body.vertices, body.joints, dict(body.params)
+    to_frame = anny_model_to_frame(body) if body.model == "anny" else None
+    if to_frame is not None and (settings.pose_sigma_rad > 0 or settings.shape_sigma > 0):
+        model = AnnyPoseShape(params, joints=settings.joints, shape=True, model_to_frame=to_frame)
+        pose = rng.normal(0.0, settings.pose_sigma_rad, size=3 * len(settings.joints))
+        shape = rng.normal(0.0, settings.shape_sigma, size=6)
+        x = np.concatenate([pose, shape])
+        points = model.points(x)
+        vertices = points[: len(body.vertices)]
+        if len(joints) == len(points) - len(vertices):  # the fit carries ANNY's own joints
+            joints = points[len(vertices) :]
+        params = model.params(x)
+        values.update(
+            model_noise=True,
+            joints=list(settings.joints),
+            pose_delta=pose.tolist(),
+            shape_delta=shape.tolist(),
+        )
+
+    axis = rng.normal(size=3)
+    axis /= max(np.linalg.norm(axis), 1e-12)
+    angle = np.radians(rng.uniform(0.0, settings.rotation_deg))
+    direction = rng.normal(size=3)
+    direction /= max(np.linalg.norm(direction), 1e-12)
+    offset = direction * settings.translation_m * rng.uniform() ** (1.0 / 3.0)  # uniform in the ball
+    scale = rng.uniform(1.0 - settings.scale, 1.0 + settings.scale)
+    pivot = body.pelvis if body.pelvis is not None else np.median(body.vertices, axis=0)
+    rigid = np.eye(4)
+    rigid[:3, :3] = scale * Rotation.from_rotvec(axis * angle).as_matrix()
+    rigid[:3, 3] = pivot + offset - rigid[:3, :3] @ pivot
+    values.update(
+        rotation_vector=(axis * angle).tolist(),
+        translation=offset.tolist(),
+        scale=float(scale),
+        rigid=rigid.tolist(),
+    )
+    out = replace(
+        body,
+        vertices=apply_transform(rigid, vertices),
+        joints=apply_transform(rigid, joints) if len(joints) else joints,
+        params=params,
+    )
+    return PerturbedFit(body=out, values=values)

@@ -1,0 +1,359 @@
+"""Self-calibration of uncalibrated views (SeSDF Sec. 3.3): recover each view's camera from its mask.
+
+Given n masks of one person, an initial camera per view (e.g. from each image's own body-fit orientation)
+and the body fit (per-view ANNY fits are averaged into one shared body), jointly optimise every view's
+camera (yaw, pitch, target, half-height) and optionally the shared body's pose and shape, so each view's
+rendered silhouette matches its mask (soft IoU, Mitsuba projective gradients, coarse to fine).
+
+The body's own global placement is held fixed: it fixes the world frame (otherwise every camera and the body
+could turn together). Cameras come back as renderer `Camera`s (orthographic, no roll, which `Camera` cannot
+express), so `Camera.to_dict()` gives the same records the renderer writes. Absolute scale is the body's:
+silhouettes cannot tell a taller person from a wider view.
+
+Each Mitsuba sensor stays at its view's initial camera; a camera change is applied to the body instead,
+p' = view(c0)^-1 view(c) p, which looks the same to the fixed sensor and never re-JITs a kernel.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from datagen.errors import InputError
+from datagen.fit.adam import Adam
+from datagen.fit.align import FitLevel
+from datagen.fit.body_params import DEFAULT_POSE_JOINTS, AnnyPoseShape, FixedShape, anny_model_to_frame
+from datagen.fit.silhouette import SilhouetteRenderer, hard_iou, resize_mask
+from datagen.render.camera import Camera
+from datagen.shards.atomic import atomic_write_bytes
+from datagen.subjects.anny_body import anny_body
+from datagen.subjects.record import BodyFit, invert_similarity
+
+CAMERA_FIELDS = ("yaw_deg", "pitch_deg", "target_x", "target_y", "target_z", "log_half_height")
+
+
+@dataclass(frozen=True)
+class SelfCalibSettings:
+    levels: tuple[FitLevel, ...] = (
+        FitLevel(64, 4, 40, 1.0),
+        FitLevel(128, 4, 30, 0.4),
+        FitLevel(256, 4, 10, 0.15),
+    )
+    objective: str = "l2"  # or "iou" (see AlignSettings.objective)
+    uncovered_weight: float = 1.0  # see AlignSettings; lower it when the masks show clothes the body lacks
+    # Camera fields (CAMERA_FIELDS) that change by one common amount in every view. Default: the scale, as
+    # the views are rigid motions (R_i, T_i) of one camera model. A turntable or camera ring also shares
+    # pitch_deg and target_*; fewer free values per view resist clothes pulling a camera off (measured).
+    shared: tuple[str, ...] = ("log_half_height",)
+    keypoint_joints: tuple[int, ...] = ()  # rows of body.joints that the keypoints give, in their order
+    keypoint_weight: float = 100.0  # per squared half-image-height of keypoint error
+    pose: bool = False  # also fit the shared body's pose/shape (ANNY)
+    pose_joints: tuple[str, ...] = DEFAULT_POSE_JOINTS
+    shape: bool = True
+    pose_from_level: int = 1
+    jacobian_every: int = 10
+    lr_angle_deg: float = 1.0  # yaw and pitch, degrees per step at lr_scale 1
+    lr_target: float = 0.01  # metres
+    lr_scale: float = 0.01  # log half-height
+    lr_pose: float = 0.03
+    lr_shape: float = 0.02
+    pose_prior: float = 1.0
+    eval_spp: int = 16
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class SelfCalibResult:
+    cameras: list[Camera]  # one per view, at the masks' own size
+    body: BodyFit  # the shared body (re-posed when `pose` is on)
+    iou_before: tuple[float, ...]
+    iou_after: tuple[float, ...]
+    seconds: float
+    history: list[float] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return {
+            "cameras": [c.to_dict() for c in self.cameras],
+            "iou_before": list(self.iou_before),
+            "iou_after": list(self.iou_after),
+            "iterations": len(self.history),
+        }
+
+
+def shared_body(fits: list[BodyFit]) -> BodyFit:
+    """One body from per-view fits: ANNY parameters averaged (global placement taken from the first view,
+    since each view's own global rotation is what the cameras absorb); other fits: the first one."""
+    if not fits:
+        raise InputError("self-calibration needs at least one body fit")
+    first = fits[0]
+    if any(f.model != "anny" for f in fits):
+        return first
+    keys = sorted(set().union(*(f.params for f in fits)) - {"global_rotation", "global_translation"})
+    params = dict(first.params)
+    for key in keys:
+        values = [np.asarray(f.params[key], dtype=np.float64) for f in fits if key in f.params]
+        params[key] = np.mean(values, axis=0)
+    mesh = anny_body(params)
+    return BodyFit(mesh.vertices, mesh.faces, mesh.joints, "anny", params, mesh.pelvis_index)
+
+
+def view_similarity(camera: Camera) -> np.ndarray:
+    """World -> camera coordinates in units of the half-height: what fixes an orthographic silhouette."""
+    return np.diag([1.0 / camera.half_height] * 3 + [1.0]) @ camera.world_to_camera()
+
+
+def camera_with(camera: Camera, phi: np.ndarray) -> Camera:
+    """`camera` moved by parameter deltas `phi` (see CAMERA_FIELDS) from its initial values."""
+    return replace(
+        camera,
+        yaw_deg=camera.yaw_deg + float(phi[0]),
+        pitch_deg=camera.pitch_deg + float(phi[1]),
+        target=tuple(float(t) for t in np.asarray(camera.target) + phi[2:5]),
+        half_height=camera.half_height * math.exp(float(phi[5])),
+    )
+
+
+def selfcalibrate(
+    masks: list[np.ndarray],
+    initial_cameras: list[Camera],
+    body: BodyFit | list[BodyFit],
+    settings: SelfCalibSettings = SelfCalibSettings(),
+    names: list[str] | None = None,
+    keypoints: list[np.ndarray] | None = None,
+) -> SelfCalibResult:
+    """Cameras for `masks` (each (H, W) coverage in [0, 1], all one size) that make the body match them.
+
+    `keypoints`: optionally, per view, a (J, 3) array of (u, v, confidence) in the mask's pixels for the body's
+    joints `settings.keypoint_joints` (rows of `body.joints`). Clothes do not move joints, so keypoints pin
+    the cameras where clothed masks alone leave them loose."""
+    started = time.perf_counter()
+    names = names or [f"view {k}" for k in range(len(masks))]
+    masks = [np.asarray(m, dtype=np.float64) for m in masks]
+    _check_masks(masks, initial_cameras, names)
+    body = shared_body(body) if isinstance(body, list) else body
+    n_body = len(body.vertices)
+    height, width = masks[0].shape
+    to_frame = anny_model_to_frame(body) if settings.pose else None
+    if to_frame is not None:
+        shape_model = AnnyPoseShape(
+            body.params, settings.pose_joints, settings.shape, model_to_frame=to_frame
+        )
+    else:
+        shape_model = FixedShape(np.concatenate([body.vertices, np.asarray(body.joints).reshape(-1, 3)]))
+    x_shape = np.zeros(shape_model.size)
+    lr_camera = np.array([settings.lr_angle_deg] * 2 + [settings.lr_target] * 3 + [settings.lr_scale])
+    unknown = sorted(set(settings.shared) - set(CAMERA_FIELDS))
+    if unknown:
+        raise InputError(f"unknown shared camera field '{unknown[0]}' (known: {', '.join(CAMERA_FIELDS)})")
+    shared_idx = np.array([CAMERA_FIELDS.index(f) for f in settings.shared], dtype=np.int64)
+    lr_views = lr_camera.copy()
+    lr_views[shared_idx] = 0.0
+    lr_shape = np.array(
+        [settings.lr_pose] * (3 * len(settings.pose_joints))
+        + [settings.lr_shape] * (6 if settings.shape else 0)
+    )[: shape_model.size]
+
+    kp_rows, kp_targets = _check_keypoints(keypoints, masks, body, settings, names)
+    iou_before = _ious(masks, initial_cameras, body.vertices, body.faces, settings)
+    for iou, name in zip(iou_before, names, strict=True):
+        if iou == 0.0:
+            raise InputError(
+                "the body's silhouette does not overlap this mask at all (IoU 0): the initial camera or fit "
+                "is too far off for self-calibration",
+                name,
+            )
+    current = list(initial_cameras)
+    history: list[float] = []
+    step = 0
+    for level_index, level in enumerate(settings.levels):
+        scale = level.resolution / max(width, height)
+        size = {"width": max(8, round(width * scale)), "height": max(8, round(height * scale))}
+        # The sensors sit at the estimate reached so far; this level's deltas start from zero.
+        base = [replace(c, **size) for c in current]
+        anchors = [invert_similarity(view_similarity(c)) for c in base]
+        renderer = SilhouetteRenderer(
+            body.faces,
+            base,
+            spp=level.spp,
+            objective=settings.objective,
+            uncovered_weight=settings.uncovered_weight,
+        )
+        targets = [resize_mask(m, size["width"], size["height"]) for m in masks]
+        phis = [np.zeros(len(CAMERA_FIELDS)) for _ in masks]
+        optimisers = [Adam(len(CAMERA_FIELDS)) for _ in masks]
+        opt_shared = Adam(len(shared_idx))
+        opt_shape = Adam(shape_model.size)
+        fit_shape = shape_model.size > 0 and level_index >= settings.pose_from_level
+        jacobian = None
+        points = shape_model.points(x_shape)
+        for it in range(level.iterations):
+            if fit_shape and it > 0:
+                points = shape_model.points(x_shape)
+            moves = [
+                anchor @ view_similarity(camera_with(c, phi))
+                for c, phi, anchor in zip(base, phis, anchors, strict=True)
+            ]
+            moved = [points[:n_body] @ g[:3, :3].T + g[:3, 3] for g in moves]
+            views = renderer.loss_and_grad(moved, targets, seed=(settings.seed * 1_000_003 + step) % (2**31))
+            loss = float(np.mean([v.loss for v in views]))
+            grad_points = np.zeros_like(points)
+            grads = []
+            for k, view in enumerate(views):
+                grads.append(
+                    _camera_gradient(base[k], phis[k], anchors[k], points[:n_body], view.grad) / len(views)
+                )
+                grad_points[:n_body] += view.grad @ moves[k][:3, :3] / len(views)
+            if kp_targets is not None:
+                for k, c in enumerate(base):
+                    value, g_phi, g_pts = _keypoint_term(
+                        c, phis[k], points[n_body + kp_rows], kp_targets[k], scale
+                    )
+                    loss += settings.keypoint_weight * value / len(views)
+                    grads[k] += settings.keypoint_weight * g_phi / len(views)
+                    grad_points[n_body + kp_rows] += settings.keypoint_weight * g_pts / len(views)
+            common = opt_shared.step(
+                phis[0][shared_idx], sum(g[shared_idx] for g in grads), lr_camera[shared_idx] * level.lr_scale
+            )
+            for k, grad in enumerate(grads):
+                phis[k] = optimisers[k].step(phis[k], grad, lr_views * level.lr_scale)
+                phis[k][shared_idx] = common
+            if fit_shape:
+                if jacobian is None or it % settings.jacobian_every == 0:
+                    jacobian = shape_model.jacobian(x_shape)
+                g_shape = np.einsum("nc,nck->k", grad_points, jacobian) + 2 * settings.pose_prior * x_shape
+                loss += settings.pose_prior * float(x_shape @ x_shape)
+                x_shape = opt_shape.step(x_shape, g_shape, lr_shape * level.lr_scale)
+            history.append(loss)
+            step += 1
+        current = [
+            replace(camera_with(c, phi), width=width, height=height)
+            for c, phi in zip(base, phis, strict=True)
+        ]
+
+    # Rounded so reruns repeat byte for byte (Mitsuba's atomic gradient sums differ around 1e-10).
+    cameras = [
+        replace(
+            c,
+            yaw_deg=round(c.yaw_deg % 360.0, 5),
+            pitch_deg=round(c.pitch_deg, 5),
+            target=tuple(round(t, 6) for t in c.target),
+            half_height=round(c.half_height, 6),
+        )
+        for c in current
+    ]
+    x_shape = np.round(x_shape, 6)
+    points = shape_model.points(x_shape)
+    out_body = replace(body, vertices=points[:n_body], params=shape_model.params(x_shape) or body.params)
+    if isinstance(shape_model, AnnyPoseShape):
+        out_body = replace(out_body, joints=points[n_body:])
+    iou_after = _ious(masks, cameras, out_body.vertices, body.faces, settings)
+    return SelfCalibResult(cameras, out_body, iou_before, iou_after, time.perf_counter() - started, history)
+
+
+def write_cameras(path: str | Path, result: SelfCalibResult) -> None:
+    """The recovered cameras as JSON (`Camera.to_dict()` per view, the renderer's own camera records)."""
+    atomic_write_bytes(Path(path), (json.dumps(result.to_dict(), indent=2) + "\n").encode())
+
+
+def _camera_gradient(
+    camera: Camera,
+    phi: np.ndarray,
+    anchor: np.ndarray,
+    points: np.ndarray,
+    grad: np.ndarray,
+    step: float = 1e-5,
+) -> np.ndarray:
+    """d loss / d phi from d loss / d moved points, with moved = (anchor @ view(camera(phi))) @ points.
+
+    The derivative of the 4x4 is taken by central differences of camera.py itself (no second copy of the
+    camera formulas); the contraction over points uses sum_v g_v^T (dA p_v + db) = <dA, G^T P> + <db, sum g>.
+    """
+    outer = grad.T @ points  # (3, 3): sum_v g_v p_v^T
+    total = grad.sum(axis=0)
+    out = np.zeros(len(phi))
+    for k in range(len(phi)):
+        e = np.zeros(len(phi))
+        e[k] = step
+        plus = anchor @ view_similarity(camera_with(camera, phi + e))
+        minus = anchor @ view_similarity(camera_with(camera, phi - e))
+        d = (plus - minus) / (2 * step)
+        out[k] = float(np.sum(d[:3, :3] * outer) + d[:3, 3] @ total)
+    return out
+
+
+def _keypoint_term(
+    camera: Camera, phi: np.ndarray, joints: np.ndarray, target: np.ndarray, scale: float, step: float = 1e-5
+):
+    """Confidence-weighted mean squared keypoint error in half-image-heights, and its gradients (phi, joints).
+
+    `target` is in full-mask pixels; `scale` maps them to this level's pixels."""
+    uv_target, confidence = target[:, :2] * scale, target[:, 2]
+    norm = (camera.height / 2) ** 2 * max(float(confidence.sum()), 1e-9)
+
+    def value(p: np.ndarray) -> tuple[float, np.ndarray]:
+        uv, _ = camera_with(camera, p).project(joints)
+        r = uv - uv_target
+        return float(np.sum(confidence[:, None] * r * r) / norm), r
+
+    v, residual = value(phi)
+    g_phi = np.zeros(len(phi))
+    for k in range(len(phi)):
+        e = np.zeros(len(phi))
+        e[k] = step
+        g_phi[k] = (value(phi + e)[0] - value(phi - e)[0]) / (2 * step)
+    # Orthographic: d uv / d point is the calibration's linear part.
+    linear = camera_with(camera, phi).calibration()[:2, :3]
+    g_pts = (2 * confidence[:, None] * residual / norm) @ linear
+    return v, g_phi, g_pts
+
+
+def _check_keypoints(keypoints, masks, body: BodyFit, settings: SelfCalibSettings, names):
+    """Keypoint rows and per-view (J, 3) targets, or (None, None) without keypoints."""
+    if keypoints is None:
+        return None, None
+    rows = np.asarray(settings.keypoint_joints, dtype=np.int64)
+    if len(keypoints) != len(masks):
+        raise InputError(f"got {len(masks)} masks but keypoints for {len(keypoints)} views")
+    if not len(rows) or rows.max() >= len(body.joints) or rows.min() < 0:
+        raise InputError(f"keypoint_joints must name rows of the body's {len(body.joints)} joints")
+    out = []
+    for kp, name in zip(keypoints, names, strict=True):
+        kp = np.asarray(kp, dtype=np.float64)
+        if kp.shape != (len(rows), 3) or not np.all(np.isfinite(kp)):
+            raise InputError(
+                f"keypoints must be ({len(rows)}, 3) finite (u, v, confidence), got {kp.shape}", name
+            )
+        out.append(kp)
+    return rows, out
+
+
+def _check_masks(masks: list[np.ndarray], cameras: list[Camera], names: list[str]) -> None:
+    if not masks:
+        raise InputError("self-calibration needs at least one mask")
+    if len(cameras) != len(masks) or len(names) != len(masks):
+        raise InputError(f"got {len(masks)} masks but {len(cameras)} initial cameras")
+    shape = masks[0].shape
+    for mask, name in zip(masks, names, strict=True):
+        if mask.ndim != 2:
+            raise InputError(f"mask must be a single-channel image, got shape {mask.shape}", name)
+        if mask.shape != shape:
+            raise InputError(
+                f"mask is {mask.shape[1]}x{mask.shape[0]} but the first is {shape[1]}x{shape[0]}", name
+            )
+        if not np.all(np.isfinite(mask)) or mask.min() < 0 or mask.max() > 1:
+            raise InputError("mask values must lie in [0, 1]", name)
+        if np.count_nonzero(mask > 0.5) == 0:
+            raise InputError("mask is empty (no pixel above 0.5): nothing to calibrate against", name)
+
+
+def _ious(masks, cameras, vertices, faces, settings: SelfCalibSettings) -> tuple[float, ...]:
+    height, width = masks[0].shape
+    renderer = SilhouetteRenderer(
+        faces, [replace(c, width=width, height=height) for c in cameras], spp=settings.eval_spp
+    )
+    return tuple(hard_iou(renderer.render(vertices, k, seed=settings.seed), m) for k, m in enumerate(masks))

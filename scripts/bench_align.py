@@ -1,0 +1,208 @@
+#!/usr/bin/env python
+"""Benchmark body-fit alignment and self-calibration on synthetic subjects whose exact fit is known.
+
+Alignment: perturb each subject's exact ANNY fit (rotation up to 10 deg, translation up to 5 cm, scale up to
+5%, pose noise 0.05 rad on 12 joints), align it to the clothed scan, report the recovered error (rotation
+deg, translation cm, scale %, vertex error cm against the exact fit) and the seconds per subject.
+Self-calibration: 3- and 4-view sets at unknown yaws (initial yaws up to 10 deg off, one scale 3% off),
+report the recovered relative yaw error in degrees, for masks of the body itself (what silhouettes can pin),
+masks of the clothed scan with 2D keypoints (1.5 px noise), and (full run) clothed masks alone.
+
+    .venv/bin/python scripts/bench_align.py            # full: 4 subjects, default settings
+    .venv/bin/python scripts/bench_align.py --quick    # about a minute: 1 subject, quick settings
+
+Timings on a shared machine are noisy: the load average is printed with them. The last line holds the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+from datagen.fit.align import AlignSettings, FitLevel, align_body, quick_settings  # noqa: E402
+from datagen.fit.perturb import PerturbSettings, perturb_fit  # noqa: E402
+from datagen.fit.selfcalib import SelfCalibSettings, selfcalibrate  # noqa: E402
+from datagen.fit.silhouette import SilhouetteRenderer  # noqa: E402
+from datagen.render.camera import Camera, framing_half_height  # noqa: E402
+from datagen.subjects.anny_body import joint_index  # noqa: E402
+from datagen.subjects.canonical import to_canonical  # noqa: E402
+from datagen.subjects.load import load_subject  # noqa: E402
+from datagen.subjects.record import ScanMesh  # noqa: E402
+from datagen.synth.generate import SynthOptions, synthesize_dataset  # noqa: E402
+
+START = PerturbSettings(enabled=True, rotation_deg=10.0, translation_m=0.05, scale=0.05, pose_sigma_rad=0.05,
+                        shape_sigma=0.0)  # fmt: skip
+
+
+def rigid_errors(
+    similarity: np.ndarray, perturbation: np.ndarray, pivot: np.ndarray
+) -> tuple[float, float, float]:
+    """Rotation (deg), translation at the pivot (cm) and scale (%) left over after undoing the perturbation."""
+    composed = similarity @ perturbation
+    scale = np.cbrt(np.linalg.det(composed[:3, :3]))
+    angle = np.degrees(np.linalg.norm(Rotation.from_matrix(composed[:3, :3] / scale).as_rotvec()))
+    moved = composed[:3, :3] @ pivot + composed[:3, 3]
+    return float(angle), float(100 * np.linalg.norm(moved - pivot)), float(100 * abs(scale - 1.0))
+
+
+def bench_alignment(subjects, settings: AlignSettings, pose_noise: bool, seed: int) -> list[dict]:
+    rows = []
+    start = START if pose_noise else replace(START, pose_sigma_rad=0.0)
+    for k, subject in enumerate(subjects):
+        exact = subject.body
+        perturbed = perturb_fit(exact, start, np.random.default_rng([seed, k]))
+        t0, c0 = time.perf_counter(), time.process_time()
+        result = align_body(subject.scan.vertices, subject.scan.faces, perturbed.body, settings, subject.id)
+        seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+        before = np.linalg.norm(perturbed.body.vertices - exact.vertices, axis=1)
+        after = np.linalg.norm(result.vertices - exact.vertices, axis=1)
+        rot, trans, scale = rigid_errors(
+            result.similarity, np.asarray(perturbed.values["rigid"]), exact.pelvis
+        )
+        rows.append(
+            {
+                "id": subject.id,
+                "start_cm": 100 * float(np.median(before)),
+                "vertex_cm": 100 * float(np.median(after)),
+                "vertex_p90_cm": 100 * float(np.percentile(after, 90)),
+                "rot_deg": rot,
+                "trans_cm": trans,
+                "scale_pct": scale,
+                "iou": (result.before.mean_iou, result.after.mean_iou),
+                "accepted": result.accepted,
+                "seconds": seconds,
+                "cpu_seconds": cpu,
+            }
+        )
+        r = rows[-1]
+        print(
+            f"  {r['id']}: vertex error {r['start_cm']:.2f} -> {r['vertex_cm']:.2f} cm (median; p90 "
+            f"{r['vertex_p90_cm']:.2f}), rotation {rot:.2f} deg, translation {trans:.2f} cm, scale {scale:.2f}%, "
+            f"IoU {r['iou'][0]:.3f} -> {r['iou'][1]:.3f}, {'accepted' if r['accepted'] else 'REFUSED'}, "
+            f"{seconds:.1f} s wall, {cpu:.1f} s CPU (all threads)",
+            flush=True,
+        )
+    return rows
+
+
+KEYPOINT_JOINTS = ("root", "neck01", "head", "shoulder01.L", "shoulder01.R", "lowerarm01.L", "lowerarm01.R",
+                   "wrist.L", "wrist.R", "upperleg01.L", "upperleg01.R", "lowerleg01.L", "lowerleg01.R", "foot.L",
+                   "foot.R")  # fmt: skip
+
+
+def bench_selfcalib(
+    subject, views: int, settings: SelfCalibSettings, resolution: int, seed: int, keypoints: bool
+) -> dict:
+    """Masks of the clothed scan at unknown yaws; the exact body; initial cameras up to 10 deg off.
+    With `keypoints`: the body's 15 main joints projected by the true cameras, 1.5 px noise."""
+    rng = np.random.default_rng([seed, views])
+    lo, hi = subject.scan.vertices.min(0), subject.scan.vertices.max(0)
+    half = framing_half_height(float(np.max(hi - lo)), 0.8)
+    yaws = (rng.uniform(0, 360) + np.arange(views) * 360.0 / views + rng.uniform(-15, 15, views)) % 360
+    truth = [
+        Camera(resolution, resolution, yaw_deg=float(y), half_height=half, target=tuple((lo + hi) / 2))
+        for y in yaws
+    ]
+    scan_renderer = SilhouetteRenderer(subject.scan.faces, truth, spp=16)
+    masks = [scan_renderer.render(subject.scan.vertices, k, seed=seed) for k in range(views)]
+    zoom = rng.uniform(0.97, 1.03)  # one camera model, its scale 3% off; every view's pose off
+    start = [
+        replace(c, yaw_deg=c.yaw_deg + rng.uniform(-10, 10), half_height=c.half_height * zoom,
+                target=tuple(np.asarray(c.target) + rng.uniform(-0.02, 0.02, 3)))
+        for c in truth
+    ]  # fmt: skip
+    kps = None
+    if keypoints:
+        rows = [joint_index(j) for j in KEYPOINT_JOINTS]
+        settings = replace(settings, keypoint_joints=tuple(rows))
+        kps = [np.c_[c.project(subject.body.joints[rows])[0] + rng.normal(0, 1.5, (len(rows), 2)), np.ones(len(rows))]
+               for c in truth]  # fmt: skip
+    t0 = time.perf_counter()
+    result = selfcalibrate(masks, start, subject.body, settings, keypoints=kps)
+    seconds = time.perf_counter() - t0
+
+    def relative(cams):
+        return np.array([(c.yaw_deg - cams[0].yaw_deg + 180.0) % 360.0 - 180.0 for c in cams[1:]])
+
+    def wrap(d):
+        return np.abs((d + 180.0) % 360.0 - 180.0)
+
+    err_before = wrap(relative(start) - relative(truth))
+    err_after = wrap(relative(result.cameras) - relative(truth))
+    print(f"  {views} views{' + keypoints' if keypoints else ''} (yaws {np.round(yaws, 1).tolist()}): relative yaw error {err_before.max():.2f} -> "
+          f"{err_after.max():.2f} deg (max), IoU {np.mean(result.iou_before):.3f} -> {np.mean(result.iou_after):.3f}, "
+          f"{seconds:.1f} s", flush=True)  # fmt: skip
+    return {"views": views, "keypoints": keypoints, "max_deg": float(err_after.max()), "seconds": seconds}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="one subject, quick settings (about a minute)")
+    parser.add_argument(
+        "--subjects", type=int, default=None, help="synthetic subjects to align (default 4; quick 1)"
+    )
+    parser.add_argument("--no-pose", action="store_true", help="rigid perturbation only, no pose fitting")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    count = args.subjects or (1 if args.quick else 4)
+    pose = not args.no_pose
+    settings = replace(quick_settings() if args.quick else AlignSettings(), pose=pose)
+    calib = SelfCalibSettings(
+        levels=(FitLevel(64, 2, 20, 1.0), FitLevel(128, 2, 10, 0.3))
+        if args.quick
+        else SelfCalibSettings().levels,
+        eval_spp=8,
+    )
+    print(f"bench_align: {'quick' if args.quick else 'full'}, {count} subject(s), pose fit {'on' if pose else 'off'}, "
+          f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start", flush=True)  # fmt: skip
+    with tempfile.TemporaryDirectory() as tmp:
+        folders = synthesize_dataset(Path(tmp), count, args.seed, SynthOptions(texture_size=64))
+        subjects = [to_canonical(load_subject(f)) for f in folders]
+        print(
+            "alignment (perturbed: rotation <= 10 deg, translation <= 5 cm, scale <= 5%"
+            + (", pose 0.05 rad on 12 joints)" if pose else ")"),
+            flush=True,
+        )
+        rows = bench_alignment(subjects, settings, pose, args.seed)
+        print(
+            "self-calibration (masks of the clothed scan, the exact body; initial yaws up to 10 deg off)",
+            flush=True,
+        )
+        res = 128 if args.quick else 256
+        body_only = replace(subjects[0], scan=ScanMesh(subjects[0].body.vertices, subjects[0].body.faces))
+        variants = [("body masks", body_only, False), ("clothed masks + keypoints", subjects[0], True)]
+        if not args.quick:
+            variants.append(("clothed masks", subjects[0], False))
+        yaw = {}
+        for name, subject, kp in variants:
+            print(f" {name}:", flush=True)
+            yaw[name] = [bench_selfcalib(subject, n, calib, res, args.seed, kp)["max_deg"] for n in (3, 4)]
+    med = float(np.median([r["vertex_cm"] for r in rows]))
+    secs = float(np.mean([r["seconds"] for r in rows]))
+    cpu = float(np.mean([r["cpu_seconds"] for r in rows]))
+    load = os.getloadavg()[0]
+    print(
+        f"bench_align {'quick' if args.quick else 'full'}: median vertex error {med:.2f} cm (start "
+        f"{np.median([r['start_cm'] for r in rows]):.2f} cm), rotation {np.median([r['rot_deg'] for r in rows]):.2f} deg, "
+        f"translation {np.median([r['trans_cm'] for r in rows]):.2f} cm, {secs:.1f} s/subject wall ({cpu:.1f} s CPU); relative yaw error "
+        + ", ".join(f"{name} {a:.2f}/{b:.2f} deg (3/4 views)" for name, (a, b) in yaw.items())
+        + f"; load {load:.1f} on "
+        f"{os.cpu_count()} CPUs; targets: <1 cm, <2 deg, <60 s: "
+        + ("met" if med < 1 and max(yaw["body masks"]) < 2 and secs < 60 else "NOT all met")
+        + " (yaw judged on body masks)"
+    )
+
+
+if __name__ == "__main__":
+    main()

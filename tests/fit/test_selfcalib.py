@@ -1,0 +1,63 @@
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from datagen.errors import InputError
+from datagen.fit.align import FitLevel
+from datagen.fit.selfcalib import SelfCalibSettings, selfcalibrate, write_cameras
+from datagen.fit.silhouette import SilhouetteRenderer
+from datagen.render.camera import Camera
+from datagen.subjects.record import BodyFit
+from tests.fit.fixtures import figure_mesh
+
+SETTINGS = SelfCalibSettings(levels=(FitLevel(32, 4, 30, 1.0), FitLevel(64, 2, 25, 0.4)), eval_spp=8)
+
+
+def figure_and_masks(yaws=(20.0, 75.0)):
+    mesh = figure_mesh()
+    cameras = [Camera(64, 64, yaw_deg=y, half_height=1.0, target=(0.1, 0.0, 0.0)) for y in yaws]
+    renderer = SilhouetteRenderer(mesh.faces, cameras, spp=16)
+    masks = [renderer.render(mesh.vertices, k, seed=9) for k in range(len(cameras))]
+    body = BodyFit(mesh.vertices, mesh.faces, np.zeros((0, 3)), "mesh")
+    return body, cameras, masks
+
+
+def test_selfcalibration_recovers_two_known_yaws(tmp_path):
+    body, truth, masks = figure_and_masks()
+    start = [replace(truth[0], yaw_deg=12.0), replace(truth[1], yaw_deg=84.0)]  # 8 and 9 degrees off
+    result = selfcalibrate(masks, start, body, SETTINGS)
+    for found, true in zip(result.cameras, truth, strict=True):
+        assert abs(found.yaw_deg - true.yaw_deg) < 1.5, [c.yaw_deg for c in result.cameras]
+        assert abs(found.pitch_deg) < 1.5
+        assert found.projection == "orthographic" and (found.width, found.height) == (64, 64)
+    assert min(result.iou_after) > max(result.iou_before)
+    # Written in the renderer's camera records, readable back into the same cameras.
+    write_cameras(tmp_path / "cameras.json", result)
+    records = json.loads((tmp_path / "cameras.json").read_text())["cameras"]
+    assert [Camera.from_dict(r) for r in records] == result.cameras
+    assert np.allclose(records[0]["calibration"], result.cameras[0].calibration())
+
+
+def test_an_empty_mask_is_a_clear_error():
+    body, truth, masks = figure_and_masks()
+    masks[1] = np.zeros_like(masks[1])
+    with pytest.raises(InputError, match="view_b.png: mask is empty"):
+        selfcalibrate(masks, truth, body, SETTINGS, names=["view_a.png", "view_b.png"])
+
+
+def test_a_mask_that_does_not_overlap_the_body_is_a_clear_error():
+    body, truth, masks = figure_and_masks()
+    masks[0] = np.zeros_like(masks[0])
+    masks[0][:6, :6] = 1.0  # a blob in the corner, nowhere near the body's silhouette
+    with pytest.raises(InputError, match="does not overlap this mask"):
+        selfcalibrate(masks, truth, body, SETTINGS)
+
+
+def test_mismatched_inputs_are_clear_errors():
+    body, truth, masks = figure_and_masks()
+    with pytest.raises(InputError, match="2 masks but 1 initial cameras"):
+        selfcalibrate(masks, truth[:1], body, SETTINGS)
+    with pytest.raises(InputError, match="values must lie in"):
+        selfcalibrate([masks[0] * 255, masks[1]], truth, body, SETTINGS)

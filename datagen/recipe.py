@@ -21,6 +21,7 @@ import tomli_w
 
 from datagen.errors import ConfigError
 from datagen.render.settings import RenderSettings, VariationSettings
+from datagen.run.settings import BakeSettings
 from datagen.sample.settings import SampleSettings
 
 
@@ -31,6 +32,7 @@ class Recipe:
     render: RenderSettings = field(default_factory=RenderSettings)
     variation: VariationSettings = field(default_factory=VariationSettings)
     sample: SampleSettings = field(default_factory=SampleSettings)
+    bake: BakeSettings = field(default_factory=BakeSettings)  # how the bake runs (retries, recycling)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -1,1 +1,1 @@
-"""Bake orchestration: one task per subject, mapped by an executor (local process pool; Dask later)."""
+"""Bake orchestration: one task per subject, mapped by an executor (local process pool, or Dask distributed: docs/scale-out.md)."""

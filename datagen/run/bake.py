@@ -26,8 +26,6 @@ from datagen.shards import encode, layout
 from datagen.shards.atomic import remove_stale_temporaries
 from datagen.shards.manifest import build_manifest, shard_entry, write_manifest
 
-DEFAULT_MAX_TASKS_PER_CHILD = 8
-
 
 @dataclass
 class BakeResult:
@@ -58,7 +56,7 @@ def bake(
     out: str | Path,
     *,
     workers: int = 1,
-    max_tasks_per_child: int | None = DEFAULT_MAX_TASKS_PER_CHILD,
+    max_tasks_per_child: int | None = None,  # None: the recipe's [bake] recycle_after (0 there: never)
     executor: Executor | None = None,
     log_path: str | Path | None = None,
     on_plan: Callable[[BakePlan], None] | None = None,
@@ -77,7 +75,11 @@ def bake(
     log = Path(log_path) if log_path is not None else default_log_path(out)
     with _output_folder(out) as lock:
         remove_stale_temporaries(out)
-        done = {r.id for r in refs if _is_complete(out, r.id, recipe)}
+        try:
+            done = {r.id for r in refs if _is_complete(out, r.id, recipe)}
+        except ConfigError:
+            lock.release()  # a refused resume leaves the finished folder as it was (no stray lock file)
+            raise
         todo = [r for r in refs if r.id not in done]
         if on_plan is not None:
             on_plan(BakePlan(total=len(refs), done=len(done)))
@@ -95,7 +97,10 @@ def bake(
                     "already_done": len(done),
                 }
             )
-            pool = executor if executor is not None else LocalPoolExecutor(workers, max_tasks_per_child)
+            pool = executor
+            if pool is None:
+                recycle = recipe.bake.recycle_after if max_tasks_per_child is None else max_tasks_per_child
+                pool = LocalPoolExecutor(workers, recycle or None)
             with pool:
                 for status in pool.map(bake_subject, tasks, on_crash=_crash_status):
                     write_log({"event": "subject", **status.__dict__})
@@ -106,6 +111,7 @@ def bake(
                         raise OutputError(status.error or "cannot write the output")
                     if not status.ok:
                         failures[status.subject_id] = status.error or "unknown error"
+            remove_stale_temporaries(out)  # a worker that died mid-write left its temporary behind
             shards = [shard_entry(out, _read_index(out, sid)) for sid in sorted(ids) if sid not in failures]
             manifest = build_manifest(recipe, dataset.resolve().name, ids, shards, failures)
             try:

@@ -1,21 +1,8 @@
 """Executors map a picklable one-subject function over tasks and yield its results as they finish.
 
 The bake only calls `Executor.map(fn, tasks, on_crash)` inside a `with` block, so another engine plugs
-in as one small class and no baking code changes. For Dask distributed (the scale-out issue):
-
-    class DaskExecutor:
-        def __init__(self, client): self.client = client
-        def __enter__(self): return self
-        def __exit__(self, *exc): pass
-        def map(self, fn, tasks, on_crash=None):
-            futures = self.client.map(fn, tasks, pure=False)
-            task_of = {f.key: t for f, t in zip(futures, tasks)}
-            for future in distributed.as_completed(futures):
-                try:
-                    yield future.result()
-                except Exception as e:
-                    if on_crash is None: raise
-                    yield on_crash(task_of[future.key], e)
+in as one small class and no baking code changes: `datagen.run.dask_executor.DaskExecutor` is the Dask
+distributed one (docs/scale-out.md).
 
 `fn` itself never raises (a subject's failure is a status); `on_crash` turns what the engine reports
 when a worker process dies (segfault, out of memory) into a status for that task.

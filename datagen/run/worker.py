@@ -53,6 +53,7 @@ class SubjectStatus:
     seconds: float = 0.0
     host: str = ""  # run log only
     pid: int = 0  # run log only
+    attempts: int = 1  # run log only: runs it took (more than 1 where a worker died during it)
 
     @property
     def ok(self) -> bool:

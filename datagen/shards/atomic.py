@@ -1,13 +1,16 @@
 """Crash-safe publishing: write under a temporary name in the same folder, fsync, then os.replace.
 
 A kill -9 at any moment leaves either the old file, the new complete file, or a temporary file whose
-name (".NAME.tmp-PID") no reader looks at; `remove_stale_temporaries` clears those before a bake.
+name (".NAME.tmp-HOST-PID") no reader looks at; `remove_stale_temporaries` clears those before a bake.
+The host is in the name because workers on several machines (or containers, whose process ids repeat)
+can write into one shared folder.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import socket
 from collections.abc import Iterator
 from pathlib import Path
 from typing import BinaryIO
@@ -16,7 +19,8 @@ TEMP_MARK = ".tmp-"
 
 
 def temporary_name(path: Path) -> Path:
-    return path.with_name(f".{path.name}{TEMP_MARK}{os.getpid()}")
+    host = socket.gethostname().replace(os.sep, "_")
+    return path.with_name(f".{path.name}{TEMP_MARK}{host}-{os.getpid()}")
 
 
 def is_temporary(path: Path) -> bool:

@@ -1,0 +1,68 @@
+"""`datagen bake --engine dask`: the same bake (datagen.run.bake), its subjects mapped over a Dask cluster.
+
+Every task bakes one subject and publishes its shard atomically into the shared output folder; the
+client (this process) holds the folder's lock, records statuses in the run log and writes the manifest,
+so the folder is byte-identical to the local engine's for the same inputs, recipe and seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from pathlib import Path
+
+from datagen.recipe import Recipe, load_recipe
+from datagen.run.bake import BakePlan, BakeResult, bake
+from datagen.run.dask_cluster import ClusterInfo, check_workers, open_client
+from datagen.run.dask_executor import DaskExecutor
+from datagen.run.worker import SubjectStatus, SubjectTask
+
+GPU_RESOURCE = {"GPU": 1}  # what a task asks for with gpu=True; workers offer it with `--resources GPU=N`
+
+
+def bake_on_dask(
+    dataset: str | Path,
+    recipe: Recipe | str | Path,
+    out: str | Path,
+    *,
+    scheduler: str | None = None,
+    workers: int = 1,
+    gpu: bool = False,
+    retries: int | None = None,
+    recycle_after: int | None = None,
+    log_path: str | Path | None = None,
+    on_cluster: Callable[[ClusterInfo], None] | None = None,
+    on_plan: Callable[[BakePlan], None] | None = None,
+    on_submit: Callable[[SubjectTask, int], None] | None = None,
+    on_retry: Callable[[SubjectTask, BaseException, int], None] | None = None,
+    on_status: Callable[[SubjectStatus], None] | None = None,
+) -> BakeResult:
+    """Bake on the cluster at `scheduler`, or on a loopback LocalCluster of `workers` processes.
+    `retries` / `recycle_after` default to the recipe's [bake] settings; `gpu` makes every task ask for
+    one GPU resource (a subject per GPU)."""
+    recipe = recipe if isinstance(recipe, Recipe) else load_recipe(recipe)
+    retries = recipe.bake.retries if retries is None else retries
+    recycle_after = recipe.bake.recycle_after if recycle_after is None else recycle_after
+    resources = dict(GPU_RESOURCE) if gpu else None
+    dataset, out = Path(dataset), Path(out)
+    dataset_root = dataset.resolve() if dataset.is_dir() else dataset.resolve().parent
+    with open_client(scheduler, workers, resources) as (client, info):
+        check_workers(client, dataset_root, out.resolve())
+        if on_cluster is not None:
+            on_cluster(info)
+        executor = DaskExecutor(
+            client,
+            retries=retries,
+            recycle_after=recycle_after,
+            resources=resources,
+            on_submit=on_submit,
+            on_retry=on_retry,
+            with_attempts=_with_attempts,
+        )
+        return bake(
+            dataset, recipe, out, executor=executor, log_path=log_path, on_plan=on_plan, on_status=on_status
+        )
+
+
+def _with_attempts(status: SubjectStatus, attempts: int) -> SubjectStatus:
+    return dataclasses.replace(status, attempts=attempts)

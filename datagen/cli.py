@@ -6,6 +6,8 @@ User mistakes (DatagenError) become one line on stderr and exit code 2, never a 
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+from typing import Annotated
 
 import typer
 
@@ -19,9 +21,273 @@ app = typer.Typer(
 )
 
 
+@app.callback()
+def _group() -> None:
+    """Keeps `datagen COMMAND` a command group even while only one command is registered."""
+
+
 def fail(message: str, code: int = 2) -> None:
     typer.echo(f"error: {message}", err=True)
     raise typer.Exit(code)
+
+
+@app.command("inspect")
+def inspect_command(
+    path: Annotated[Path, typer.Argument(help="One subject (folder, subject.toml, scan file) or a dataset folder.")],
+    smplx_model: Annotated[Path | None, typer.Option(
+        "--smplx-model", help="Your SMPL-X model file (or its folder), to evaluate fits given as parameters.")] = None,
+    smplx_dir: Annotated[Path | None, typer.Option(
+        "--smplx-dir", help="THUman2.0's SMPL-X fit folder (holding {id}/), if not inside or beside the dataset.")] = None,
+    fit_tolerance: Annotated[float, typer.Option(
+        "--fit-tolerance", help="Largest median body-to-scan distance (m) before a subject is bad.")] = 0.05,
+) -> None:
+    """Check subjects: size, topology, height, units, up axis, body-fit distance, texture. Exit 2 if any is bad."""
+    from rich.console import Console
+
+    from datagen.subjects.inspect import inspect_path, report_table
+
+    rows = inspect_path(path, smplx_model=smplx_model, smplx_dir=smplx_dir, fit_tolerance=fit_tolerance)
+    Console(width=None if sys.stdout.isatty() else 200).print(report_table(rows))  # no wrapping into logs
+    bad = [row["error"] for row in rows if row["error"]]
+    for message in bad:
+        typer.echo(f"error: {message}", err=True)
+    if bad:
+        raise typer.Exit(2)
+
+
+@app.command("bake")
+def bake_command(
+    dataset: Annotated[Path, typer.Argument(help="Dataset folder (generic or THUman2.0 layout), or one subject.")],
+    recipe: Annotated[Path, typer.Option("--recipe", help="Recipe TOML, e.g. render_configs/tiny.toml.")],
+    out: Annotated[Path, typer.Option("--out", help="Shard folder to write (or to resume).")],
+    workers: Annotated[int | None, typer.Option("--workers", min=1, help=(
+        "Worker processes, one subject each (default 1). With --engine dask: the processes of a local "
+        "cluster this command starts and stops."))] = None,
+    allow_failures: Annotated[bool, typer.Option(
+        "--allow-failures", help="Exit 0 even when some subjects failed (they are listed in the manifest).")] = False,
+    max_tasks_per_child: Annotated[int | None, typer.Option("--max-tasks-per-child", min=1, help=(
+        "Replace a worker process after this many subjects (default: the recipe's bake.recycle_after)."))] = None,
+    log: Annotated[Path | None, typer.Option(
+        "--log", help="Run log (times, hosts); default: OUT.bake-log.jsonl beside the folder.")] = None,
+    engine: Annotated[str, typer.Option(
+        "--engine", help="local (a process pool on this machine) | dask (Dask distributed, see docs/scale-out.md).")] = "local",
+    scheduler: Annotated[str | None, typer.Option(
+        "--scheduler", help=("--engine dask: an existing cluster's scheduler, tcp://HOST:PORT or its --scheduler-file "
+                             "(else a local cluster)."))] = None,
+    gpu: Annotated[bool, typer.Option(
+        "--gpu", help="--engine dask: every subject asks for one GPU resource (workers: --resources GPU=1).")] = False,
+    retries: Annotated[int | None, typer.Option("--retries", min=0, help=(
+        "--engine dask: reruns of a subject whose worker died (default: the recipe's bake.retries)."))] = None,
+) -> None:
+    """Render and sample every subject into one checksummed shard each, then write manifest.json."""
+    if engine not in ("local", "dask"):
+        fail(f"--engine must be 'local' or 'dask', got {engine!r}")
+    if engine == "local" and (scheduler is not None or gpu or retries is not None):
+        fail("--scheduler, --gpu and --retries need --engine dask")
+    if scheduler is not None and workers is not None:
+        fail("--workers starts a local cluster; with --scheduler the cluster's own workers bake")
+    if engine == "dask":
+        from datagen.run.dask_bake import bake_on_dask
+        from datagen.run.progress import LiveProgress
+
+        with LiveProgress() as live:
+            result = bake_on_dask(dataset, recipe, out, scheduler=scheduler, workers=workers or 1, gpu=gpu,
+                                  retries=retries, recycle_after=max_tasks_per_child, log_path=log,
+                                  on_cluster=live.cluster, on_plan=live.plan, on_submit=live.submitted,
+                                  on_retry=live.retry, on_status=live.finished)
+        typer.echo(live.tally.summary())
+        _bake_outcome(result, allow_failures)
+        return
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    from datagen.run.bake import bake
+
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+               TextColumn("eta"), TimeRemainingColumn(), TextColumn("{task.fields[last]}"))
+    with Progress(*columns, transient=False) as progress:
+        bar = progress.add_task("baking", total=None, last="")
+
+        def on_plan(plan) -> None:
+            progress.update(bar, total=plan.total - plan.done, last=f"({plan.done} already done)")
+
+        def on_status(status) -> None:
+            note = f"{status.subject_id} {status.seconds:.1f}s" if status.ok else f"{status.subject_id} FAILED"
+            progress.update(bar, advance=1, last=note)
+            if status.state == "failed":
+                progress.console.print(f"[red]failed[/red] {status.subject_id}: {status.error}", markup=True,
+                                       highlight=False)
+
+        result = bake(dataset, recipe, out, workers=workers or 1, max_tasks_per_child=max_tasks_per_child,
+                      log_path=log, on_plan=on_plan, on_status=on_status)
+    _bake_outcome(result, allow_failures)
+
+
+def _bake_outcome(result, allow_failures: bool) -> None:
+    typer.echo(f"{result.baked} baked, {result.skipped} already done, {len(result.failures)} failed "
+               f"of {result.subjects} subjects -> {result.manifest} (log: {result.log})")
+    if result.failures and not allow_failures:
+        fail(f"{len(result.failures)} of {result.subjects} subjects failed (see 'failures' in {result.manifest}); "
+             "pass --allow-failures to accept", code=1)
+
+
+@app.command("verify")
+def verify_command(
+    shards: Annotated[Path, typer.Argument(help="Shard folder (with manifest.json).")],
+) -> None:
+    """Check every shard's size, SHA-256, members and record counts against the manifest and indexes."""
+    from datagen.shards.verify import verify_shards
+
+    report = verify_shards(shards)
+    for problem in report.problems:
+        typer.echo(f"error: {problem}", err=True)
+    typer.echo(f"{report.shards} shards, {report.members} members, {report.records} records, "
+               f"{report.bytes / 1e6:.1f} MB: {'OK' if report.ok else f'{len(report.problems)} problems'}")
+    if not report.ok:
+        raise typer.Exit(1)
+
+
+@app.command("render")
+def render_command(
+    path: Annotated[Path, typer.Argument(help="One subject (folder, subject.toml, scan file) or a dataset folder.")],
+    recipe: Annotated[Path, typer.Option("--recipe", help="Recipe TOML, e.g. render_configs/preview.toml.")],
+    out: Annotated[Path, typer.Option("--out", help="Folder to write OUT/{subject id}/view_NNN.* into.")],
+    backend: Annotated[str | None, typer.Option(
+        "--backend", help="mitsuba | pyrender (default: the recipe's [render] backend).")] = None,
+    views: Annotated[str | None, typer.Option(
+        "--views", help="Comma-separated view indices, e.g. 0,90,180 (with 360 views index k is yaw k degrees).")] = None,
+) -> None:
+    """Render every view of every subject to loose files (PNG, OpenEXR, JSON); exit 1 if any subject failed."""
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    from datagen.recipe import load_recipe
+    from datagen.render.batch import count_views, render_path
+    from datagen.subjects.load import discover
+
+    parsed = load_recipe(recipe)
+    if backend is not None and backend not in ("mitsuba", "pyrender"):
+        fail(f"--backend must be 'mitsuba' or 'pyrender', got {backend!r}")
+    picked = None
+    if views is not None:
+        try:
+            picked = [int(v) for v in views.split(",") if v.strip()]
+        except ValueError:
+            fail(f"--views must be comma-separated view indices, got {views!r}")
+    total = len(discover(path)) * count_views(parsed, picked)
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("{task.fields[rate]} views/s"), TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn())
+    failed = []
+    with Progress(*columns) as progress:
+        bar = progress.add_task("rendering", total=total, rate="-")
+
+        def on_view(subject_id: str, done: int) -> None:
+            task = progress.tasks[bar]
+            progress.update(bar, advance=1, description=subject_id,
+                            rate=f"{task.speed:.1f}" if task.speed else "-")
+
+        def on_subject(s) -> None:
+            if s.skipped:
+                progress.update(bar, advance=s.views)
+                progress.console.print(f"{s.subject_id}: already rendered ({s.views} views), skipped", highlight=False)
+            elif s.ok:
+                progress.console.print(
+                    f"{s.subject_id}: {s.views} views in {s.seconds:.1f} s ({s.views_per_second:.2f} views/s), "
+                    f"{s.bytes / 1e6:.1f} MB, {s.backend}"
+                    + (f", {s.repaired_pixels} NaN pixels zeroed" if s.repaired_pixels else ""), highlight=False)
+            else:
+                failed.append(s)
+                progress.console.print(f"[red]failed[/red] {s.subject_id}: {s.error}", markup=True, highlight=False)
+
+        summaries = render_path(path, parsed, out, backend=backend, views=picked, on_view=on_view,
+                                on_subject=on_subject)
+    typer.echo(f"{sum(s.ok for s in summaries)} of {len(summaries)} subjects rendered -> {out}")
+    if failed:
+        fail(f"{len(failed)} of {len(summaries)} subjects failed", code=1)
+
+
+@app.command("preview")
+def preview_command(
+    path: Annotated[Path, typer.Argument(help="A `datagen render` output folder (or one subject's folder in it).")],
+    out: Annotated[Path, typer.Option("--out", help="Contact sheet PNG to write.")],
+    columns: Annotated[int, typer.Option("--columns", min=1, help="Views per subject (evenly spaced).")] = 8,
+    size: Annotated[int, typer.Option("--size", min=16, help="Thumbnail size in pixels.")] = 160,
+) -> None:
+    """Write a contact sheet: a grid of rendered views with the masks outlined."""
+    from datagen.render.preview import contact_sheet
+
+    info = contact_sheet(path, out, columns=columns, size=size)
+    typer.echo(f"{info['views']} views of {info['subjects']} subjects -> {info['path']}")
+
+
+@app.command("synth")
+def synth_command(
+    out: Annotated[Path, typer.Option("--out", help="Dataset folder to write OUT/synth_NNNN/ into (or to resume).")],
+    count: Annotated[int, typer.Option("--count", min=1, help="Number of subjects.")] = 4,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Base seed; subject i uses the generator [seed, i].")] = 0,
+    defects: Annotated[str, typer.Option(
+        "--defects", help="Scan defects to add: comma-separated holes,fragments,non_manifold, or 'all' / 'none'.")] = "none",
+    holes: Annotated[bool, typer.Option("--holes", help="Delete patches of faces (same as --defects holes).")] = False,
+    fragments: Annotated[bool, typer.Option("--fragments", help="Add small floating fragments.")] = False,
+    non_manifold: Annotated[bool, typer.Option("--non-manifold", help="Add edges shared by three faces.")] = False,
+    texture_size: Annotated[int, typer.Option("--texture-size", help="Texture atlas side in texels.")] = 1024,
+    edge_length: Annotated[float, typer.Option(
+        "--edge-length", help="Longest body-shell edge in metres (smaller: denser scan).")] = 0.011,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Regenerate subjects already in OUT.")] = False,
+) -> None:
+    """Synthesise clothed ANNY people with exact body fits, in the generic subject layout."""
+    from datagen.synth.generate import SynthOptions, parse_defects, synthesize_dataset
+
+    chosen = parse_defects(defects) | {n for n, on in
+                                       (("holes", holes), ("fragments", fragments), ("non_manifold", non_manifold)) if on}
+    options = SynthOptions(defects=tuple(sorted(chosen)), texture_size=texture_size, edge_length=edge_length,
+                           overwrite=overwrite)
+
+    def on_subject(path: Path, seconds: float, reused: bool) -> None:
+        typer.echo(f"{path.name}: {'already there, kept' if reused else f'{seconds:.1f} s'}")
+
+    paths = synthesize_dataset(out, count, seed, options, on_subject=on_subject)
+    typer.echo(f"{len(paths)} subjects -> {out}")
+
+
+@app.command("align")
+def align_command(
+    dataset: Annotated[Path, typer.Argument(help="Dataset folder (generic or THUman2.0 layout), or one subject.")],
+    out: Annotated[Path, typer.Option("--out", help="Folder for the aligned fits (OUT/{id}/body_aligned.*).")],
+    pose: Annotated[bool, typer.Option("--pose/--no-pose", help="Also fit pose and shape (ANNY fits).")] = False,
+    quick: Annotated[bool, typer.Option("--quick", help="Fewer views, lower resolution: a quick look.")] = False,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the renderer's sample patterns.")] = 0,
+) -> None:
+    """Align each body fit to its scan (Mitsuba silhouettes + 3D term); refuse fits that get worse. Exit 1 on failures."""
+    from dataclasses import replace
+
+    from datagen.fit.align import AlignSettings, quick_settings
+    from datagen.fit.align_dataset import align_dataset
+
+    settings = replace(quick_settings() if quick else AlignSettings(), pose=pose, seed=seed)
+
+    def report(s) -> None:
+        figures = (f"IoU {s.before_iou:.3f} -> {s.after_iou:.3f}, body-to-scan {s.before_distance_cm:.2f} -> "
+                   f"{s.after_distance_cm:.2f} cm, {s.seconds:.1f} s" if s.before_iou is not None else "")
+        typer.echo(f"{s.id}: {s.status}" + (f" ({figures})" if figures else "") + (f": {s.message}" if s.message else ""))
+
+    statuses = align_dataset(dataset, out, settings, progress=report)
+    counts = {k: sum(s.status == k for s in statuses) for k in ("aligned", "refused", "failed", "skipped")}
+    typer.echo(", ".join(f"{v} {k}" for k, v in counts.items()) + f"; summary in {out / 'alignment.json'}")
+    if counts["failed"]:
+        raise typer.Exit(1)
 
 
 def main() -> None:

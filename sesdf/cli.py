@@ -1,0 +1,232 @@
+"""The `sesdf` command line: every command parses its options, calls one library function, prints.
+
+User mistakes (DatagenError: bad paths, bad configs, NaN losses) become one line on stderr and exit 2.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from datagen.errors import ConfigError, DatagenError
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="SeSDF (CVPR 2023): train on datagen shards, reconstruct meshes, evaluate them.",
+    pretty_exceptions_enable=False,
+)
+
+Ckpt = Annotated[
+    Path, typer.Option("--ckpt", help="Checkpoint file, or a run folder (its latest checkpoint).")
+]
+Preset = Annotated[str, typer.Option("--preset", help="tiny (CPU tests) | light (CPU demo) | paper (GPU).")]
+ConfigFile = Annotated[Path | None, typer.Option("--config", help="TOML file overlaid on the preset.")]
+
+
+def fail(message: str, code: int = 2) -> None:
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(code)
+
+
+def parse_yaws(text: str | None) -> tuple[float, ...] | None:
+    if text is None:
+        return None
+    try:
+        yaws = tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise ConfigError(f"--yaws must be comma-separated degrees, got {text!r}") from None
+    if not yaws:
+        raise ConfigError("--yaws lists no yaw")
+    return yaws
+
+
+@app.command("params")
+def params_command(preset: Preset = "tiny", config: ConfigFile = None) -> None:
+    """Print the model's parameter count, part by part."""
+    from sesdf.config import load_config
+    from sesdf.model import SeSDFNet, count_parameters
+
+    try:
+        model = SeSDFNet(load_config(preset, config).model)
+    except DatagenError as e:
+        fail(str(e))
+    for name, part in model.named_children():
+        typer.echo(f"{name:14s} {count_parameters(part):>12,d}")
+    typer.echo(f"{'total':14s} {count_parameters(model):>12,d}")
+
+
+@app.command("train")
+def train_command(
+    shards: Annotated[Path, typer.Option("--shards", help="Shard folder (with manifest.json).")],
+    out: Annotated[Path, typer.Option("--out", help="Run folder: config.toml, metrics.csv, checkpoints.")],
+    preset: Preset = "tiny",
+    config: ConfigFile = None,
+    steps: Annotated[
+        int | None, typer.Option("--steps", min=1, help="Train until this many steps in all.")
+    ] = None,
+    epochs: Annotated[
+        int | None,
+        typer.Option("--epochs", min=1, help="Train until this many epochs in all (default: the config's)."),
+    ] = None,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="Continue the run in --out from its latest checkpoint.")
+    ] = False,
+    progress: Annotated[bool, typer.Option("--progress/--no-progress", help="Show a progress bar.")] = True,
+    holdout: Annotated[
+        str | None,
+        typer.Option("--holdout", help="Comma-separated subject ids never trained on (data.holdout)."),
+    ] = None,
+) -> None:
+    """Train SeSDF on shards. Resumable exactly: N steps + --resume + N more = 2N steps."""
+    from sesdf.config import load_config
+    from sesdf.model import SeSDFNet, count_parameters
+    from sesdf.train import train
+
+    try:
+        # Resuming uses the run's own saved config unless the user names one explicitly.
+        named = config is not None or preset != "tiny" or not resume or holdout is not None
+        held = {"data": {"holdout": [h for h in holdout.split(",") if h]}} if holdout else None
+        cfg = load_config(preset, config, overrides=held) if named else None
+        if cfg is not None:
+            typer.echo(f"{cfg.name}: {count_parameters(SeSDFNet(cfg.model)):,d} parameters")
+        result = train(shards, out, cfg, steps=steps, epochs=epochs, resume=resume, progress=progress)
+    except DatagenError as e:
+        fail(str(e))
+    loss = result.losses.get("total", float("nan"))
+    typer.echo(
+        f"trained {result.parameters:,d} parameters to step {result.step} (epoch {result.epoch}) in "
+        f"{result.seconds:.1f} s, {result.records / max(result.seconds, 1e-9):.1f} records/s; "
+        f"last loss {loss:.4f}; checkpoint {result.checkpoint}"
+    )
+
+
+@app.command("reconstruct")
+def reconstruct_command(
+    ckpt: Ckpt,
+    images: Annotated[list[Path], typer.Option("--images", help="Input image; repeat once per view.")],
+    masks: Annotated[list[Path], typer.Option("--masks", help="Mask per image (white = subject); repeat.")],
+    body: Annotated[
+        Path, typer.Option("--body", help="Body-model fit mesh (OBJ/PLY) in the cameras' frame.")
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Output mesh (.obj or .ply).")],
+    cameras: Annotated[
+        Path | None,
+        typer.Option(
+            "--cameras", help="JSON list of Camera.to_dict, one per image (default: datagen's framing)."
+        ),
+    ] = None,
+    resolution: Annotated[
+        int | None, typer.Option("--resolution", help="Grid cells along the longest side.")
+    ] = None,
+) -> None:
+    """Reconstruct a clothed mesh from images, masks and a body fit (grid occupancy + marching cubes)."""
+    from sesdf.reconstruct import reconstruct_files
+
+    try:
+        path, nv, nf = reconstruct_files(ckpt, images, masks, body, out, cameras, resolution)
+    except DatagenError as e:
+        fail(str(e))
+    typer.echo(f"wrote {path} ({nv} vertices, {nf} faces)")
+
+
+@app.command("eval")
+def eval_command(
+    ckpt: Ckpt,
+    shards: Annotated[Path, typer.Option("--shards", help="Test shard folder.")],
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Folder for eval.md, eval.csv (and meshes).")
+    ] = None,
+    mode: Annotated[
+        str | None,
+        typer.Option("--mode", help="single: each view alone, averaged | fused: all views at once."),
+    ] = None,
+    yaws: Annotated[
+        str | None, typer.Option("--yaws", help="Comma-separated yaws (default 0,45,...,315).")
+    ] = None,
+    resolution: Annotated[
+        int | None, typer.Option("--resolution", help="Grid cells along the longest side.")
+    ] = None,
+    samples: Annotated[int | None, typer.Option("--samples", help="Surface samples per mesh.")] = None,
+    meshes: Annotated[bool, typer.Option("--meshes", help="Also write the meshes to OUT/meshes.")] = False,
+    subjects: Annotated[
+        str | None,
+        typer.Option(
+            "--subjects", help="Comma-separated subject ids (default: every subject in the shards)."
+        ),
+    ] = None,
+) -> None:
+    """Reconstruct every test subject; print Chamfer / P2S (cm) and normal consistency per subject and mean."""
+    from sesdf.evaluate import eval_settings, evaluate
+
+    try:
+        ecfg, rcfg = eval_settings(
+            ckpt, mode=mode, yaws_deg=parse_yaws(yaws), samples=samples, resolution=resolution
+        )
+
+        def progress(r) -> None:
+            typer.echo(f"  {r.subject}: Chamfer {r.chamfer_cm:.3f} cm, P2S {r.p2s_cm:.3f} cm", err=True)
+
+        ids = [x for x in subjects.split(",") if x] if subjects else None
+        report = evaluate(
+            ckpt, shards, out, ecfg, rcfg, subjects=ids, save_meshes=meshes, on_subject=progress
+        )
+    except DatagenError as e:
+        fail(str(e))
+    typer.echo(report.to_markdown(), nl=False)
+
+
+@app.command("export")
+def export_command(
+    shards: Annotated[Path, typer.Option("--shards", help="Shard folder.")],
+    subject: Annotated[str, typer.Option("--subject", help="Subject id.")],
+    out: Annotated[
+        Path, typer.Option("--out", help="Folder for view images, masks, cameras.json, body.obj.")
+    ],
+    yaws: Annotated[
+        str, typer.Option("--yaws", help="Comma-separated yaws (the nearest shard views).")
+    ] = "0",
+) -> None:
+    """Write one subject's views, masks, cameras and body mesh as files (the inputs of `sesdf reconstruct`)."""
+    from sesdf.export import export_views
+
+    try:
+        files = export_views(shards, subject, parse_yaws(yaws), out)
+    except DatagenError as e:
+        fail(str(e))
+    for kind, paths in files.items():
+        typer.echo(f"{kind}: {' '.join(str(p) for p in paths)}")
+
+
+@app.command("preview")
+def preview_command(
+    mesh: Annotated[Path, typer.Option("--mesh", help="A reconstructed mesh (OBJ/PLY).")],
+    shards: Annotated[Path, typer.Option("--shards", help="Shard folder holding the subject.")],
+    subject: Annotated[str, typer.Option("--subject", help="Subject id.")],
+    out: Annotated[Path, typer.Option("--out", help="Output PNG.")],
+    yaws: Annotated[str, typer.Option("--yaws", help="Comma-separated yaws, one row each.")] = "0,90",
+    size: Annotated[int, typer.Option("--size", min=16, help="Panel height in pixels.")] = 256,
+) -> None:
+    """A picture, one row per yaw: input view | ground truth (its G_s samples) | the mesh."""
+    from sesdf.preview import preview_file
+
+    try:
+        path = preview_file(mesh, shards, subject, out, parse_yaws(yaws), size)
+    except DatagenError as e:
+        fail(str(e))
+    typer.echo(f"wrote {path}")
+
+
+def main() -> None:
+    try:
+        app()
+    except DatagenError as e:
+        typer.echo(f"error: {e}", err=True)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

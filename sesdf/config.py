@@ -1,0 +1,301 @@
+"""The trainer's typed, frozen config: a preset TOML (sesdf/configs/) overlaid by an optional user TOML.
+
+Every section is a frozen dataclass; unknown keys, wrong types and out-of-range values are ConfigError
+naming the file and the key (the same parser as datagen's recipes). The resolved config is written next to
+every run's checkpoints and stored inside each checkpoint, so a checkpoint rebuilds its own model.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import tomli_w
+
+from datagen.errors import ConfigError
+from datagen.recipe import parse_dataclass
+
+PRESET_DIR = Path(__file__).parent / "configs"
+PRESETS = ("tiny", "light", "paper")
+FUSIONS = ("occlusion", "mean", "visibility", "normal")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    image_size: int = 512  # network input (square); views are resized to it, the NDC calibration is unchanged
+    # Stacked hourglass (PIFu's HGFilter): output features at image_size / 4.
+    hg_stacks: int = 4
+    hg_depth: int = 2  # down/up levels inside each hourglass
+    hg_channels: int = 256
+    feature_2d: int = 256  # channels of the pixel-aligned feature map
+    intermediate_supervision: bool = (
+        False  # loss on every stack's features (PIFu, SeSDF code), else last only
+    )
+    # Space-aligned branch: local-pool PointNet over body vertices -> average-pooled volume -> 3D U-Net.
+    use_3d: bool = True  # false: the "2D only" ablation (no body volume, no body SDF/normal: PIFu)
+    pointnet_hidden: int = 32
+    pointnet_blocks: int = 5
+    volume_channels: int = 32  # PointNet output channels pooled into the volume
+    volume_res: int = 64
+    volume_padding: float = 0.2  # the volume cube is the body's largest extent times (1 + padding)
+    unet_base: int = 32
+    unet_levels: int = 4
+    feature_3d: int = 128  # channels of the U-Net output volume (paper: 128 x 64^3)
+    # Implicit heads.
+    use_sesdf: bool = True  # false: the "without SeSDF" ablation (f_o uses the body's d', n' directly)
+    sdf_residual: bool = True  # f_sd predicts d = d' + delta, n = n' + delta ("evolves" the body SDF)
+    distance_encoding: bool = True  # false: D(d) = d (the "without distance encoding" ablation)
+    encoding_levels: int = 5  # L: D(d) has 1 + 2 (L + 1) dims (13 for L = 5)
+    mlp_sdf: tuple[int, ...] = (1024, 512, 256, 128)
+    mlp_occ: tuple[int, ...] = (1024, 512, 256, 128)
+    fusion: str = "occlusion"  # multi-view: occlusion | mean | visibility | normal
+    fusion_eps: float = 0.005  # metres: occlusion gaps below this count as this (guards 1/0; a miss = 0 gap)
+
+    def validate(self) -> tuple[str, str] | None:
+        down = 4 * 2**self.hg_depth
+        if self.image_size < down or self.image_size % down:
+            return "image_size", f"must be a positive multiple of 4 * 2^hg_depth = {down}"
+        for key in ("hg_stacks", "hg_depth", "pointnet_blocks", "unet_levels"):
+            if getattr(self, key) < 1:
+                return key, "must be at least 1"
+        if self.hg_channels % 4:
+            return "hg_channels", "must be a multiple of 4"
+        for key in ("feature_2d", "pointnet_hidden", "volume_channels", "unet_base", "feature_3d"):
+            if getattr(self, key) < 1:
+                return key, "must be at least 1"
+        if self.volume_res % 2 ** (self.unet_levels - 1):
+            return "volume_res", f"must be a multiple of 2^(unet_levels - 1) = {2 ** (self.unet_levels - 1)}"
+        if self.volume_padding < 0:
+            return "volume_padding", "must be >= 0"
+        if self.encoding_levels < 0:
+            return "encoding_levels", "must be >= 0"
+        for key in ("mlp_sdf", "mlp_occ"):
+            dims = getattr(self, key)
+            if len(dims) < 2 or min(dims) < 1:
+                return key, "must list at least two positive layer widths"
+        if self.fusion not in FUSIONS:
+            return "fusion", f"must be one of {', '.join(FUSIONS)}"
+        if self.fusion_eps <= 0:
+            return "fusion_eps", "must be > 0"
+        return None
+
+
+@dataclass(frozen=True)
+class LossConfig:
+    # total = lambda_s L_s + lambda_o L_o + lambda_r L_r; L_s = mean_Gs(lambda_d |d| + lambda_n ||n - n_gt||).
+    lambda_s: float = 1.0
+    lambda_o: float = 1.0
+    lambda_r: float = 0.1
+    lambda_d: float = 10.0  # per metre of |d| (d is metric here; the paper's units are normalised)
+    lambda_n: float = 0.1
+
+    def validate(self) -> tuple[str, str] | None:
+        for f in dataclasses.fields(self):
+            if getattr(self, f.name) < 0:
+                return f.name, "must be >= 0"
+        return None
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    batch_size: int = 4  # subjects per step
+    views: int = 1  # views of one subject per record (multi-view training fuses them)
+    surface_points: int = 5000  # G_s points drawn per record from one sample set
+    occupancy_points: int = 5000  # G_o points drawn per record
+    workers: int = 2  # loader processes; 0 = in the training process (same records, same order)
+    shuffle_buffer: int = 32  # records held per worker for shuffling
+    prefetch: int = 4  # batches queued per worker
+    holdout: tuple[str, ...] = ()  # subject ids never trained on (held out for evaluation)
+
+    def validate(self) -> tuple[str, str] | None:
+        for key in (
+            "batch_size",
+            "views",
+            "surface_points",
+            "occupancy_points",
+            "shuffle_buffer",
+            "prefetch",
+        ):
+            if getattr(self, key) < 1:
+                return key, "must be at least 1"
+        if self.workers < 0:
+            return "workers", "must be >= 0"
+        return None
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    enabled: bool = True
+    brightness: float = 0.2  # factor drawn in [1 - b, 1 + b]
+    contrast: float = 0.2
+    saturation: float = 0.05
+    hue_deg: float = 0.0  # hue rotation drawn in [-h, h] degrees
+    scale: float = 0.05  # image zoom drawn in [1 - s, 1 + s] about the image centre
+    translate: float = 0.05  # shift drawn in [-t, t] of the image size, per axis
+
+    def validate(self) -> tuple[str, str] | None:
+        for key in ("brightness", "contrast", "saturation", "scale"):
+            if not 0.0 <= getattr(self, key) < 1.0:
+                return key, "must be in [0, 1)"
+        if not 0.0 <= self.hue_deg <= 180.0:
+            return "hue_deg", "must be in [0, 180]"
+        if not 0.0 <= self.translate < 0.5:
+            return "translate", "must be in [0, 0.5)"
+        return None
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    seed: int = 0
+    epochs: int = 12
+    lr: float = 1e-4
+    lr_step_epochs: int = 4  # multiply the learning rate by lr_gamma every this many epochs
+    lr_gamma: float = 0.1
+    grad_clip: float = 0.0  # 0 = off
+    checkpoint_every: int = 500  # steps; a checkpoint is also written at the end of every run
+    keep_last: int = 3
+    log_every: int = 10  # steps between CSV rows
+    threads: int = 0  # torch intra-op threads in the training process; 0 = torch's default
+    device: str = "auto"  # auto (CUDA when available, else CPU) | cpu | cuda | cuda:N
+
+    def validate(self) -> tuple[str, str] | None:
+        if self.epochs < 1:
+            return "epochs", "must be at least 1"
+        if self.lr <= 0:
+            return "lr", "must be > 0"
+        if self.lr_step_epochs < 1:
+            return "lr_step_epochs", "must be at least 1"
+        if not 0 < self.lr_gamma <= 1:
+            return "lr_gamma", "must be in (0, 1]"
+        if self.grad_clip < 0:
+            return "grad_clip", "must be >= 0"
+        for key in ("checkpoint_every", "keep_last", "log_every"):
+            if getattr(self, key) < 1:
+                return key, "must be at least 1"
+        if self.threads < 0:
+            return "threads", "must be >= 0"
+        if not (self.device in ("auto", "cpu", "cuda") or self.device.startswith("cuda:")):
+            return "device", "must be auto, cpu, cuda or cuda:N"
+        return None
+
+
+@dataclass(frozen=True)
+class ReconstructConfig:
+    resolution: int = 256  # grid cells along the box's longest side
+    padding: float = 0.1  # grid box = body bounding box padded by this fraction of the body height
+    chunk: int = 65536  # grid points evaluated at once (bounds memory)
+    threshold: float = 0.5  # occupancy iso-level
+    largest_component: bool = True  # keep only the largest connected piece (ICON's cleaning; drops floaters)
+
+    def validate(self) -> tuple[str, str] | None:
+        if not 8 <= self.resolution <= 1024:
+            return "resolution", "must be between 8 and 1024"
+        if not 0 <= self.padding < 1:
+            return "padding", "must be in [0, 1)"
+        if self.chunk < 1:
+            return "chunk", "must be at least 1"
+        if not 0 < self.threshold < 1:
+            return "threshold", "must be in (0, 1)"
+        return None
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    yaws_deg: tuple[float, ...] = (0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0)
+    mode: str = "single"  # single: one reconstruction per view, averaged; fused: one from all views
+    samples: int = 10000  # surface samples per mesh for Chamfer / P2S / normal consistency
+    seed: int = 0
+
+    def validate(self) -> tuple[str, str] | None:
+        if not self.yaws_deg:
+            return "yaws_deg", "must list at least one yaw"
+        if self.mode not in ("single", "fused"):
+            return "mode", "must be 'single' or 'fused'"
+        if self.samples < 1:
+            return "samples", "must be at least 1"
+        return None
+
+
+@dataclass(frozen=True)
+class SesdfConfig:
+    name: str = "unnamed"
+    model: ModelConfig = field(default_factory=ModelConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    reconstruct: ReconstructConfig = field(default_factory=ReconstructConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def to_toml(self) -> str:
+        return tomli_w.dumps(self.to_dict())
+
+
+def _read_toml(path: Path) -> dict:
+    if not path.is_file():
+        raise ConfigError("config file not found", path)
+    try:
+        return tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise ConfigError(f"not valid TOML ({e})", path) from None
+
+
+def merge_tables(base: dict, override: dict) -> dict:
+    """`override` on top of `base`, section by section (a key in override replaces the one in base)."""
+    out = dict(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge_tables(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def config_from_dict(table: dict, where: str = "config") -> SesdfConfig:
+    return parse_dataclass(SesdfConfig, table, where, prefix="")
+
+
+def load_config(
+    preset: str = "tiny", path: str | Path | None = None, overrides: dict | None = None
+) -> SesdfConfig:
+    """The preset, then the user file on top of it, then `overrides` (e.g. from command-line flags)."""
+    if preset not in PRESETS:
+        raise ConfigError(f"unknown preset '{preset}' (known: {', '.join(PRESETS)})")
+    preset_path = PRESET_DIR / f"{preset}.toml"
+    table = _read_toml(preset_path)
+    table.setdefault("name", preset)
+    where = str(preset_path)
+    if path is not None:
+        path = Path(path)
+        table = merge_tables(table, _read_toml(path))
+        where = str(path)
+    if overrides:
+        table = merge_tables(table, overrides)
+    return config_from_dict(table, where=where)
+
+
+def config_from_toml_text(text: str, where: str) -> SesdfConfig:
+    """A resolved config as saved beside a run (every field present)."""
+    try:
+        table = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"not valid TOML ({e})", where) from None
+    return config_from_dict(table, where=where)
+
+
+def resolve_device(name: str):
+    """'auto' -> CUDA when torch sees a GPU, else the CPU."""
+    import torch
+
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(
+            f"train.device is '{name}' but torch sees no CUDA device (this torch: {torch.__version__})"
+        )
+    return torch.device(name)

@@ -1,0 +1,53 @@
+"""The SeSDF losses (paper Eq. 5-7), weights from the config.
+
+    L_s = mean over G_s of  lambda_d |d| + lambda_n ||n - n_gt||      (the surface is d = 0 with normal n_gt)
+    L_o = BCE(occupancy, label) over G_o                             (the paper's BCE; the SeSDF code uses MSE)
+    L_r = mean over G_o of  (||n|| - 1)^2                            (predicted normals of unit length)
+    total = lambda_s L_s + lambda_o L_o + lambda_r L_r
+
+Without the SeSDF module there is no predicted (d, n): L_s and L_r are 0 and only L_o trains.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from sesdf.config import LossConfig
+from sesdf.model import Prediction
+
+
+def sesdf_losses(
+    surface: Prediction,
+    occupancy: Prediction,
+    surface_normals: torch.Tensor,
+    labels: torch.Tensor,
+    cfg: LossConfig,
+) -> dict[str, torch.Tensor]:
+    """surface: predictions at G_s (B, Ns); occupancy: at G_o (B, No); labels (B, No) in {0, 1}."""
+    l_o = F.binary_cross_entropy_with_logits(
+        occupancy.occupancy_logits, labels.to(occupancy.occupancy_logits.dtype)
+    )
+    zero = l_o.new_zeros(())
+    terms = {"L_o": l_o, "L_s": zero, "L_r": zero, "d_abs": zero, "n_err": zero}
+    if surface.sdf is not None:
+        d_abs = surface.sdf.abs().mean()
+        n_err = (surface.normals - surface_normals).norm(dim=-1).mean()
+        terms["L_s"] = cfg.lambda_d * d_abs + cfg.lambda_n * n_err
+        terms["L_r"] = ((occupancy.normals.norm(dim=-1) - 1.0) ** 2).mean()
+        terms["d_abs"], terms["n_err"] = d_abs, n_err
+    terms["total"] = cfg.lambda_s * terms["L_s"] + cfg.lambda_o * terms["L_o"] + cfg.lambda_r * terms["L_r"]
+    return terms
+
+
+def split_prediction(pred: Prediction, num_surface: int) -> tuple[Prediction, Prediction]:
+    """One query over [G_s, G_o] -> the G_s part and the G_o part."""
+
+    def part(t: torch.Tensor | None, sl: slice) -> torch.Tensor | None:
+        return None if t is None else t[:, sl]
+
+    s, o = slice(0, num_surface), slice(num_surface, None)
+    return (
+        Prediction(pred.occupancy_logits[:, s], part(pred.sdf, s), part(pred.normals, s)),
+        Prediction(pred.occupancy_logits[:, o], part(pred.sdf, o), part(pred.normals, o)),
+    )

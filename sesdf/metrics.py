@@ -1,0 +1,107 @@
+"""Mesh metrics as in ICON / SeSDF, in centimetres (the canonical frame is metric: x 100).
+
+- P2S: mean distance from ground-truth surface samples to the predicted mesh (point-to-triangle, exact).
+- Chamfer: (mean gt -> pred + mean pred -> gt) / 2, each a mean point-to-surface distance of area-uniform
+  samples. With a ground-truth mesh, pred -> gt is exact; from shards (which hold G_s samples with
+  normals, not the scan) the ground-truth surface is the oriented sample cloud and a predicted point's
+  distance is taken to the nearest sample's tangent plane (point-to-plane), falling back towards the
+  point-to-point distance when the point lies beyond that sample's patch (tangential offset > 3x the
+  cloud's median spacing; random surface points lie up to ~3.7 spacings from their nearest sample). Tested: on a sphere this stays within a fraction of a millimetre of the exact value,
+  where point-to-point would add half the sample spacing.
+- Normal consistency (Occupancy Networks' definition): mean |cos| between a sample's normal and the
+  normal at its closest point on the other surface, both directions averaged (1 = perfect). ICON's
+  variant renders normal images instead; this one needs no renderer and is exact for known shapes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import igl
+import numpy as np
+from scipy.spatial import cKDTree
+
+from datagen.sample.surface import face_areas_and_normals, sample_surface, vertex_normals
+
+CM = 100.0
+
+
+@dataclass(frozen=True)
+class SurfaceTruth:
+    points: np.ndarray  # (N, 3) ground-truth surface samples
+    normals: np.ndarray  # (N, 3) unit
+    mesh: tuple[np.ndarray, np.ndarray] | None = None  # (V, F) when the ground-truth mesh is at hand
+
+
+def point_to_mesh(
+    points: np.ndarray, vertices: np.ndarray, faces: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Distances (N,) from points to the mesh and the index of the closest face."""
+    sq, face, _ = igl.point_mesh_squared_distance(
+        np.ascontiguousarray(points, dtype=np.float64),
+        np.ascontiguousarray(vertices, dtype=np.float64),
+        np.ascontiguousarray(faces, dtype=np.int64),
+    )
+    return np.sqrt(np.maximum(sq, 0.0)), np.asarray(face)
+
+
+def point_to_oriented_cloud(
+    points: np.ndarray, cloud: np.ndarray, normals: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Distances (N,) from points to the surface an oriented sample cloud describes, and the nearest sample."""
+    tree = cKDTree(cloud)
+    spacing = float(np.median(tree.query(cloud, k=2)[0][:, 1])) if len(cloud) > 1 else 0.0
+    _, nearest = tree.query(points, k=1)
+    offset = points - cloud[nearest]
+    along = np.abs(np.einsum("nc,nc->n", offset, normals[nearest]))
+    tangential = np.sqrt(np.maximum((offset**2).sum(axis=1) - along**2, 0.0))
+    return np.sqrt(along**2 + np.maximum(tangential - 3.0 * spacing, 0.0) ** 2), nearest
+
+
+def sample_mesh(vertices: np.ndarray, faces: np.ndarray, count: int, rng: np.random.Generator):
+    """Area-uniform samples with interpolated vertex normals (datagen's G_s sampler)."""
+    normals, _ = vertex_normals(vertices, faces, None)
+    return sample_surface(vertices, faces, count, rng, normals)
+
+
+def mesh_metrics(
+    vertices: np.ndarray, faces: np.ndarray, truth: SurfaceTruth, samples: int, rng: np.random.Generator
+) -> dict[str, float]:
+    """Chamfer and P2S (cm) and normal consistency of a predicted mesh against the ground truth."""
+    nan = float("nan")
+    if len(faces) == 0:
+        return {
+            "chamfer_cm": nan,
+            "p2s_cm": nan,
+            "normal_consistency": nan,
+            "gt_samples": 0,
+            "pred_samples": 0,
+        }
+    if truth.mesh is not None:
+        g = sample_mesh(*truth.mesh, samples, rng)
+        gt_points, gt_normals = g.points, g.normals
+    else:
+        pick = rng.choice(len(truth.points), size=min(samples, len(truth.points)), replace=False)
+        gt_points, gt_normals = truth.points[pick], truth.normals[pick]
+    _, pred_face_normals = face_areas_and_normals(
+        np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
+    )
+    gt_to_pred, face = point_to_mesh(gt_points, vertices, faces)
+    pred = sample_mesh(vertices, faces, samples, rng)
+    if truth.mesh is not None:
+        pred_to_gt, gt_face = point_to_mesh(pred.points, *truth.mesh)
+        _, gt_face_normals = face_areas_and_normals(np.asarray(truth.mesh[0], np.float64), truth.mesh[1])
+        back_normals = gt_face_normals[gt_face]
+    else:
+        pred_to_gt, nearest = point_to_oriented_cloud(pred.points, truth.points, truth.normals)
+        back_normals = truth.normals[nearest]
+    nc_forward = np.abs(np.einsum("nc,nc->n", gt_normals, pred_face_normals[face])).mean()
+    nc_back = np.abs(np.einsum("nc,nc->n", pred.normals, back_normals)).mean()
+    p2s = float(gt_to_pred.mean()) * CM
+    return {
+        "chamfer_cm": 0.5 * (p2s + float(pred_to_gt.mean()) * CM),
+        "p2s_cm": p2s,
+        "normal_consistency": float(0.5 * (nc_forward + nc_back)),
+        "gt_samples": len(gt_points),
+        "pred_samples": len(pred.points),
+    }

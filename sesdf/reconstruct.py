@@ -1,0 +1,261 @@
+"""Images + body -> mesh: occupancy on a grid around the body (chunked), then marching cubes.
+
+The grid box is the body's bounding box padded by `padding` x body height, with cubic cells and
+`resolution` cells along its longest side. Body features (d', n') of the grid are computed once per body
+with datagen's own body-feature code (the same the shards were baked with) and reused for every view set.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from skimage import measure
+
+from datagen.errors import InputError
+from datagen.render.camera import Camera, framing_half_height
+from datagen.sample.body_features import body_features
+from datagen.shards.atomic import atomic_write_bytes
+from sesdf.augment import prepare_view
+from sesdf.checkpoint import checkpoint_config, load_checkpoint
+from sesdf.config import ReconstructConfig, SesdfConfig
+from sesdf.model import SeSDFNet
+from sesdf.occlusion import view_gaps
+
+
+@dataclass(frozen=True)
+class Grid:
+    lo: np.ndarray  # (3,) world position of grid index (0, 0, 0)
+    cell: float
+    shape: tuple[int, int, int]
+
+    def points(self) -> np.ndarray:
+        """(nx * ny * nz, 3) world points in C order of the (nx, ny, nz) grid."""
+        axes = [self.lo[i] + self.cell * np.arange(self.shape[i]) for i in range(3)]
+        return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def body_grid(body_vertices: np.ndarray, resolution: int, padding: float) -> Grid:
+    v = np.asarray(body_vertices, dtype=np.float64)
+    height = float(v[:, 1].max() - v[:, 1].min())
+    lo, hi = v.min(axis=0) - padding * height, v.max(axis=0) + padding * height
+    cell = float((hi - lo).max()) / resolution
+    shape = tuple(int(np.ceil((hi[i] - lo[i]) / cell)) + 1 for i in range(3))
+    return Grid(lo, cell, shape)
+
+
+def evaluate_grid(fn: Callable[[np.ndarray, slice], np.ndarray], grid: Grid, chunk: int) -> np.ndarray:
+    """fn(points (n, 3), rows) -> values (n,), called chunk by chunk; returns the (nx, ny, nz) volume."""
+    pts = grid.points()
+    out = np.empty(len(pts), dtype=np.float32)
+    for a in range(0, len(pts), chunk):
+        rows = slice(a, min(a + chunk, len(pts)))
+        out[rows] = fn(pts[rows], rows)
+    return out.reshape(grid.shape)
+
+
+def extract_mesh(volume: np.ndarray, grid: Grid, level: float) -> tuple[np.ndarray, np.ndarray]:
+    """Marching cubes of an inside-high field; faces wound so normals point outwards. Empty if no crossing."""
+    if not (volume.min() < level < volume.max()):
+        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
+    verts, faces, _, _ = measure.marching_cubes(volume, level=level, spacing=(grid.cell,) * 3)
+    # skimage winds faces towards the side where the field is high (inside): reverse them to face outwards.
+    return verts + grid.lo, faces[:, ::-1].astype(np.int64)
+
+
+def largest_component(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The connected piece with the most faces (pieces share vertices through faces), re-indexed."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    if len(faces) == 0:
+        return vertices, faces
+    n = len(vertices)
+    a = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
+    b = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
+    _, label = connected_components(coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n)), directed=False)
+    face_label = label[faces[:, 0]]
+    keep_faces = faces[face_label == np.bincount(face_label).argmax()]
+    used = np.unique(keep_faces)
+    remap = np.full(n, -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return vertices[used], remap[keep_faces]
+
+
+@dataclass
+class ViewInputs:
+    images: np.ndarray  # (V, 3, S, S) network input (masked, in [-1, 1])
+    calib: np.ndarray  # (V, 4, 4) NDC calibrations
+    raw_calib: np.ndarray  # (V, 4, 4) before any augmentation (the same here)
+
+
+def prepare_views(views: list[tuple[np.ndarray, np.ndarray, Camera]], size: int) -> ViewInputs:
+    images, calibs = [], []
+    for rgb, mask, camera in views:
+        image, calib = prepare_view(rgb, mask, camera.ndc_calibration(), size, None, None)
+        images.append(image)
+        calibs.append(calib)
+    calib = np.stack(calibs)
+    return ViewInputs(np.stack(images), calib, calib)
+
+
+class BodyGridFeatures:
+    """Body SDF and normals of every grid point, computed once per body."""
+
+    def __init__(self, body_vertices: np.ndarray, body_faces: np.ndarray, grid: Grid, chunk: int):
+        self.vertices, self.faces, self.grid = body_vertices, body_faces, grid
+        pts = grid.points()
+        self.sdf = np.empty(len(pts), dtype=np.float32)
+        self.normals = np.empty((len(pts), 3), dtype=np.float32)
+        for a in range(0, len(pts), chunk * 4):
+            f = body_features(body_vertices, body_faces, pts[a : a + chunk * 4])
+            self.sdf[a : a + chunk * 4], self.normals[a : a + chunk * 4] = f.sdf, f.normals
+
+
+@torch.no_grad()
+def model_occupancy(
+    model: SeSDFNet, views: ViewInputs, body: BodyGridFeatures, cfg: ReconstructConfig
+) -> np.ndarray:
+    """The model's occupancy on the body grid, (nx, ny, nz)."""
+    model.eval()
+    use_3d = model.config.use_3d
+    body_v = torch.from_numpy(np.asarray(body.vertices, dtype=np.float32))[None]
+    enc = model.encode(torch.from_numpy(views.images)[None], body_v if use_3d else None)
+    calib = torch.from_numpy(views.calib.astype(np.float32))[None]
+    multi = len(views.images) > 1 and model.config.fusion in ("occlusion", "visibility")
+
+    def fn(points: np.ndarray, rows: slice) -> np.ndarray:
+        gaps = None
+        if multi:
+            gaps = torch.from_numpy(
+                view_gaps(body.vertices, body.faces, views.raw_calib, points).astype(np.float32)
+            )[None]
+        pred = model.query(
+            enc,
+            torch.from_numpy(points.astype(np.float32))[None],
+            calib,
+            torch.from_numpy(body.sdf[rows])[None],
+            torch.from_numpy(body.normals[rows])[None],
+            gaps,
+        )
+        return pred.occupancy[0].numpy()
+
+    return evaluate_grid(fn, body.grid, cfg.chunk)
+
+
+def reconstruct_mesh(
+    model: SeSDFNet, views: ViewInputs, body: BodyGridFeatures, cfg: ReconstructConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    v, f = extract_mesh(model_occupancy(model, views, body, cfg), body.grid, cfg.threshold)
+    return largest_component(v, f) if cfg.largest_component else (v, f)
+
+
+def load_model(ckpt: str | Path, device: str = "auto") -> tuple[SeSDFNet, SesdfConfig]:
+    from sesdf.config import resolve_device
+
+    state = load_checkpoint(ckpt)
+    cfg = checkpoint_config(state)
+    model = SeSDFNet(cfg.model)
+    model.load_state_dict(state["model"])
+    model.eval()
+    return model.to(resolve_device(device)), cfg
+
+
+def save_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray) -> Path:
+    """OBJ or PLY by suffix, written atomically."""
+    import trimesh
+
+    path = Path(path)
+    kind = path.suffix.lower().lstrip(".")
+    if kind not in ("obj", "ply"):
+        raise InputError("output mesh must end in .obj or .ply", path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = trimesh.Trimesh(vertices, faces, process=False).export(file_type=kind)
+    atomic_write_bytes(path, data if isinstance(data, bytes) else data.encode())
+    return path
+
+
+def read_cameras(path: str | Path, count: int) -> list[Camera]:
+    """A JSON list of `Camera.to_dict()` entries (or {"cameras": [...]}), one per image."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("cameras file not found", path)
+    try:
+        data = json.loads(path.read_text())
+        if isinstance(data, dict):
+            data = data["cameras"]
+        cameras = [Camera.from_dict(d) for d in data]
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+        raise InputError(f"not a cameras file (a JSON list of Camera.to_dict entries): {e}", path) from None
+    if len(cameras) != count:
+        raise InputError(f"has {len(cameras)} cameras for {count} images", path)
+    return cameras
+
+
+def default_cameras(
+    count: int, width: int, height: int, body_height: float, fill: float = 0.9
+) -> list[Camera]:
+    """datagen's default framing: yaws spread over 360 degrees, orthographic, the body filling `fill`."""
+    half = framing_half_height(body_height, fill)
+    return [Camera(width, height, yaw_deg=360.0 * i / count, half_height=half) for i in range(count)]
+
+
+def read_image(path: str | Path, mask: bool) -> np.ndarray:
+    from PIL import Image, UnidentifiedImageError
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{'mask' if mask else 'image'} not found", path)
+    try:
+        with Image.open(path) as im:
+            if mask:
+                return np.asarray(im.convert("L"), dtype=np.float32) / 255.0
+            return np.asarray(im.convert("RGB"), dtype=np.uint8)
+    except (UnidentifiedImageError, OSError) as e:
+        raise InputError(f"cannot be read as an image ({e})", path) from None
+
+
+def reconstruct_files(
+    ckpt: str | Path,
+    images: list[Path],
+    masks: list[Path],
+    body: str | Path,
+    out: str | Path,
+    cameras: str | Path | None = None,
+    resolution: int | None = None,
+) -> tuple[Path, int, int]:
+    """The `sesdf reconstruct` command: returns the mesh path, its vertex and face counts."""
+    from dataclasses import replace
+
+    from datagen.subjects.meshio import read_mesh_geometry
+
+    if len(images) != len(masks) or not images:
+        raise InputError(f"give one --masks per --images (got {len(images)} images, {len(masks)} masks)")
+    model, cfg = load_model(ckpt)
+    rcfg = cfg.reconstruct if resolution is None else replace(cfg.reconstruct, resolution=resolution)
+    body_v, body_f = read_mesh_geometry(body, "body mesh")
+    rgbs = [read_image(p, mask=False) for p in images]
+    alphas = [read_image(p, mask=True) for p in masks]
+    for rgb, alpha, p in zip(rgbs, alphas, masks, strict=True):
+        if rgb.shape[:2] != alpha.shape:
+            raise InputError(f"mask size {alpha.shape[::-1]} differs from its image's {rgb.shape[1::-1]}", p)
+    h, w = rgbs[0].shape[:2]
+    if cameras is None:
+        cams = default_cameras(len(rgbs), w, h, float(body_v[:, 1].max() - body_v[:, 1].min()))
+    else:
+        cams = read_cameras(cameras, len(rgbs))
+    views = prepare_views(
+        [(r, m, c) for r, m, c in zip(rgbs, alphas, cams, strict=True)], cfg.model.image_size
+    )
+    grid = body_grid(body_v, rcfg.resolution, rcfg.padding)
+    feats = BodyGridFeatures(body_v, body_f, grid, rcfg.chunk)
+    v, f = reconstruct_mesh(model, views, feats, rcfg)
+    if len(f) == 0:
+        raise InputError(
+            "the model found no surface (occupancy never crosses the threshold) for these inputs", ckpt
+        )
+    return save_mesh(out, v, f), len(v), len(f)

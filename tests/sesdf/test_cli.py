@@ -1,0 +1,92 @@
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from sesdf.config import load_config
+from sesdf.export import export_views
+
+
+def sesdf(*args: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
+    return subprocess.run(
+        [sys.executable, "-m", "sesdf.cli", *args], capture_output=True, text=True, env=env, timeout=300
+    )
+
+
+def test_cli_train_resume_reconstruct(tiny_shards, tmp_path):
+    run = tmp_path / "run"
+    r = sesdf("train", "--shards", str(tiny_shards), "--out", str(run), "--steps", "2", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert "tiny: " in r.stdout and "parameters" in r.stdout and "step 2" in r.stdout
+    r = sesdf(
+        "train", "--shards", str(tiny_shards), "--out", str(run), "--steps", "3", "--resume", "--no-progress"
+    )
+    assert r.returncode == 0 and "step 3" in r.stdout, r.stderr
+    files = export_views(tiny_shards, "subj_03", (0.0, 180.0), tmp_path / "in")
+    out = tmp_path / "pred.ply"
+    args = ["reconstruct", "--ckpt", str(run), "--body", str(files["body"][0]), "--cameras", str(files["cameras"][0]),
+            "--out", str(out), "--resolution", "16"]  # fmt: skip
+    for img, msk in zip(files["images"], files["masks"], strict=True):
+        args += ["--images", str(img), "--masks", str(msk)]
+    r = sesdf(*args)
+    # an almost untrained model may find no surface; either way the outcome is stated in one line
+    if r.returncode == 0:
+        assert out.is_file() and "wrote" in r.stdout
+    else:
+        assert r.returncode == 2 and r.stderr.startswith("error:") and len(r.stderr.strip().splitlines()) == 1
+    assert len(json.loads(files["cameras"][0].read_text())) == 2
+
+
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["train", "--shards", "/nonexistent", "--out", "{tmp}/r", "--steps", "1"], "shard folder not found"),
+        (["train", "--shards", "{shards}", "--out", "{tmp}/r", "--preset", "huge"], "unknown preset 'huge'"),
+        (
+            ["train", "--shards", "{shards}", "--out", "{tmp}/r", "--config", "{tmp}/bad.toml"],
+            "unknown key 'model.widht'",
+        ),
+        (
+            [
+                "reconstruct",
+                "--ckpt",
+                "{tmp}/none.pt",
+                "--images",
+                "a.png",
+                "--masks",
+                "a.png",
+                "--body",
+                "b.obj",
+                "--out",
+                "{tmp}/o.obj",
+            ],
+            "checkpoint not found",
+        ),  # fmt: skip
+    ],
+)
+def test_cli_errors_are_one_line(tiny_shards, tmp_path, args, needle):
+    from typer.testing import CliRunner
+
+    from sesdf.cli import app
+
+    (tmp_path / "bad.toml").write_text("[model]\nwidht = 3\n")
+    r = CliRunner().invoke(app, [a.format(tmp=tmp_path, shards=tiny_shards) for a in args])
+    assert r.exit_code == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and needle in lines[0], r.stderr
+
+
+def test_config_overlay_and_validation(tmp_path):
+    f = tmp_path / "c.toml"
+    f.write_text('[model]\nfusion = "normal"\n[train]\nlr = 0.01\n')
+    cfg = load_config("light", f)
+    assert cfg.model.fusion == "normal" and cfg.train.lr == 0.01 and cfg.model.image_size == 128
+    f.write_text('[model]\nfusion = "max"\n')
+    with pytest.raises(Exception, match="'model.fusion' must be one of"):
+        load_config("tiny", f)
+    f.write_text("[model]\nimage_size = 60\n")
+    with pytest.raises(Exception, match="'model.image_size' must be a positive multiple"):
+        load_config("tiny", f)

@@ -186,6 +186,11 @@ def main() -> None:
     shards, prep = prepare_data(
         args.out, args.train, args.test, args.views, args.size, args.sets, args.bake_workers
     )
+    if args.paper_step:
+        print(
+            f"paper preset, batch 1, 5,000 + 5,000 points, 512x512 input: {json.dumps(paper_step(shards['train']))}"
+        )
+        return
     print(f"data: {args.train} train + {args.test} test subjects, {args.views} views at {args.size}px, "
           f"synth {prep['synth_s']:.0f} s, bake {prep['bake_s']:.0f} s (skipped when already done)")  # fmt: skip
     base = load_config("light")

@@ -13,7 +13,7 @@ def _one_torch_thread():
 
 @pytest.fixture(scope="session")
 def tiny_shards(tmp_path_factory):
-    """Four subjects (ANNY bodies in a scan 1.5 cm out), baked with the tiny recipe: real renders, real shards."""
+    """Four synthetic clothed subjects baked with the tiny recipe: real renders, real shards (ids synth_0000..3)."""
     import os
 
     os.environ.setdefault("HF_HUB_OFFLINE", "1")

@@ -88,10 +88,11 @@ def as_tensor(x) -> torch.Tensor:
 
 
 def write_subject_folder(folder, count: int):
-    """A small generic-layout dataset (the bake tests' generator: ANNY bodies, a scan 1.5 cm outside)."""
-    from tests.run.fixtures import write_dataset
+    """`count` synthetic clothed subjects (datagen's generator, small textures), ids synth_0000...; returns the folder."""
+    from datagen.synth.generate import SynthOptions, synthesize_dataset
 
-    return write_dataset(folder, count)
+    synthesize_dataset(folder, count, seed=0, options=SynthOptions(texture_size=64))
+    return folder
 
 
 def config_with(preset: str = "tiny", **sections):

@@ -25,7 +25,7 @@ def test_cli_train_resume_reconstruct(tiny_shards, tmp_path):
         "train", "--shards", str(tiny_shards), "--out", str(run), "--steps", "3", "--resume", "--no-progress"
     )
     assert r.returncode == 0 and "step 3" in r.stdout, r.stderr
-    files = export_views(tiny_shards, "subj_03", (0.0, 180.0), tmp_path / "in")
+    files = export_views(tiny_shards, "synth_0003", (0.0, 180.0), tmp_path / "in")
     out = tmp_path / "pred.ply"
     args = ["reconstruct", "--ckpt", str(run), "--body", str(files["body"][0]), "--cameras", str(files["cameras"][0]),
             "--out", str(out), "--resolution", "16"]  # fmt: skip

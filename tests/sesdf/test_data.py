@@ -36,9 +36,9 @@ def test_every_record_once_per_epoch_with_two_worker_processes(tiny_shards):
 
 
 def test_holdout_subjects_are_never_trained_on(tiny_shards):
-    got, _ = batches(tiny_shards, config_with(data={"holdout": ["subj_02"], "batch_size": 1}), epochs=2)
+    got, _ = batches(tiny_shards, config_with(data={"holdout": ["synth_0002"], "batch_size": 1}), epochs=2)
     seen = [i for b in got for i in b["ids"]]
-    assert "subj_02" not in seen and sorted(seen) == sorted(["subj_00", "subj_01", "subj_03"] * 2)
+    assert "synth_0002" not in seen and sorted(seen) == sorted(["synth_0000", "synth_0001", "synth_0003"] * 2)
     with pytest.raises(InputError, match="data.holdout names 'nobody'"):
         ShardLoader(tiny_shards, config_with(data={"holdout": ["nobody"]}))
 
@@ -68,7 +68,7 @@ def test_example_is_drawn_from_the_record(tiny_shards):
     cfg = config_with(
         data={"surface_points": 50, "occupancy_points": 70, "views": 2}, augment={"enabled": False}
     )
-    rec = ShardDataset(tiny_shards).subject("subj_01")
+    rec = ShardDataset(tiny_shards).subject("synth_0001")
     ex = make_example(rec, cfg, np.random.default_rng(0))
     s = rec.samples(0)
     assert (
@@ -92,7 +92,7 @@ def test_example_is_drawn_from_the_record(tiny_shards):
 
 def test_inference_body_features_match_the_baked_ones(tiny_shards):
     # reconstruct/eval compute d', n' with datagen's own function: the same values the trainer saw
-    rec = ShardDataset(tiny_shards).subject("subj_02")
+    rec = ShardDataset(tiny_shards).subject("synth_0002")
     s = rec.samples(0)
     f = body_features(
         rec.body_vertices.astype(np.float64), rec.body_faces, s["occupancy_points"].astype(np.float64)

@@ -74,23 +74,23 @@ def test_tiny_run_lowers_the_loss_then_reconstructs_and_evaluates(tiny_shards, t
     seen = []
     run = tmp_path / "run"
     result = train(
-        tiny_shards, run, cfg, steps=40, progress=False, on_step=lambda s, v: seen.append(v["total"])
+        tiny_shards, run, cfg, steps=60, progress=False, on_step=lambda s, v: seen.append(v["total"])
     )
-    assert len(seen) == 40 and result.records == 80
-    assert np.mean(seen[-10:]) < 0.75 * np.mean(seen[:10]), (seen[:10], seen[-10:])
-    report = evaluate(run, tiny_shards, tmp_path / "eval", subjects=["subj_00"], save_meshes=True,
+    assert len(seen) == 60 and result.records == 120
+    assert np.mean(seen[-10:]) < 0.7 * np.mean(seen[:10]), (seen[:10], seen[-10:])  # measured 0.50
+    report = evaluate(run, tiny_shards, tmp_path / "eval", subjects=["synth_0000"], save_meshes=True,
                       eval_cfg=config_with(eval={"yaws_deg": [0.0, 90.0], "samples": 500}).eval)  # fmt: skip
     row = report.rows[0]
     assert row.yaws == [0.0, 90.0] and row.empty == 0
     assert 0 < row.p2s_cm < 20 and 0 < row.chamfer_cm < 30 and 0.3 < row.normal_consistency <= 1
     assert "| **mean** |" in (tmp_path / "eval" / "eval.md").read_text()
     assert (tmp_path / "eval" / "eval.csv").read_text().splitlines()[-1].startswith("mean,")
-    assert len(list((tmp_path / "eval" / "meshes").glob("subj_00_yaw*.obj"))) == 2
+    assert len(list((tmp_path / "eval" / "meshes").glob("synth_0000_yaw*.obj"))) == 2
     # the metrics log feeds the plot script
     png = tmp_path / "curves.png"
     r = subprocess.run([sys.executable, "scripts/plot_metrics.py", str(run), "--out", str(png)], capture_output=True,
                        text=True)  # fmt: skip
-    assert r.returncode == 0 and png.stat().st_size > 1000 and "steps 1..40" in r.stdout, r.stderr
+    assert r.returncode == 0 and png.stat().st_size > 1000 and "steps 1..60" in r.stdout, r.stderr
 
 
 def test_multi_view_training_and_fused_evaluation(tiny_shards, tmp_path):
@@ -101,5 +101,5 @@ def test_multi_view_training_and_fused_evaluation(tiny_shards, tmp_path):
     assert result.step == 2 and np.isfinite(result.losses["total"])
     ecfg = config_with(eval={"yaws_deg": [0.0, 90.0, 180.0], "mode": "fused", "samples": 300}).eval
     rcfg = config_with(reconstruct={"resolution": 12}).reconstruct
-    report = evaluate(run, tiny_shards, None, ecfg, rcfg, subjects=["subj_01"])
+    report = evaluate(run, tiny_shards, None, ecfg, rcfg, subjects=["synth_0001"])
     assert report.rows[0].yaws == [0.0, 90.0, 180.0] and report.settings["mode"] == "fused"

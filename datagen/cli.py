@@ -98,20 +98,10 @@ def bake_command(
         typer.echo(live.tally.summary())
         _bake_outcome(result, allow_failures)
         return
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
+    from datagen.progress_bar import progress_bar
     from datagen.run.bake import bake
 
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-               TextColumn("eta"), TimeRemainingColumn(), TextColumn("{task.fields[last]}"))
-    with Progress(*columns, transient=False) as progress:
+    with progress_bar("{task.fields[last]}") as progress:
         bar = progress.add_task("baking", total=None, last="")
 
         def on_plan(plan) -> None:
@@ -164,15 +154,7 @@ def render_command(
         "--views", help="Comma-separated view indices, e.g. 0,90,180 (with 360 views index k is yaw k degrees).")] = None,
 ) -> None:
     """Render every view of every subject to loose files (PNG, OpenEXR, JSON); exit 1 if any subject failed."""
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
+    from datagen.progress_bar import progress_bar
     from datagen.recipe import load_recipe
     from datagen.render.batch import count_views, render_path
     from datagen.subjects.load import discover
@@ -187,10 +169,8 @@ def render_command(
         except ValueError:
             fail(f"--views must be comma-separated view indices, got {views!r}")
     total = len(discover(path)) * count_views(parsed, picked)
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-               TextColumn("{task.fields[rate]} views/s"), TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn())
     failed = []
-    with Progress(*columns) as progress:
+    with progress_bar("{task.fields[rate]} views/s") as progress:
         bar = progress.add_task("rendering", total=total, rate="-")
 
         def on_view(subject_id: str, done: int) -> None:

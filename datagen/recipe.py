@@ -20,6 +20,7 @@ from pathlib import Path
 import tomli_w
 
 from datagen.errors import ConfigError
+from datagen.fit.perturb_settings import PerturbSettings
 from datagen.render.settings import RenderSettings, VariationSettings
 from datagen.run.settings import BakeSettings
 from datagen.sample.settings import SampleSettings
@@ -32,6 +33,9 @@ class Recipe:
     render: RenderSettings = field(default_factory=RenderSettings)
     variation: VariationSettings = field(default_factory=VariationSettings)
     sample: SampleSettings = field(default_factory=SampleSettings)
+    perturb: PerturbSettings = field(
+        default_factory=PerturbSettings
+    )  # noisy body-fit copies (off by default)
     bake: BakeSettings = field(default_factory=BakeSettings)  # how the bake runs (retries, recycling)
 
     def to_dict(self) -> dict:

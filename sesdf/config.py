@@ -20,6 +20,9 @@ from datagen.recipe import parse_dataclass
 PRESET_DIR = Path(__file__).parent / "configs"
 PRESETS = ("tiny", "light", "paper")
 FUSIONS = ("occlusion", "mean", "visibility", "normal")
+# Which body fit an example conditions on: the exact fit, a random perturbed copy ([perturb] bakes), or either.
+BODY_FITS = ("exact", "perturbed", "mixed")
+EVAL_BODY_FITS = ("exact", "perturbed")  # perturbed = copy 0: robustness to an imperfect test-time fit
 
 
 @dataclass(frozen=True)
@@ -108,6 +111,8 @@ class DataConfig:
     shuffle_buffer: int = 32  # records held per worker for shuffling
     prefetch: int = 4  # batches queued per worker
     holdout: tuple[str, ...] = ()  # subject ids never trained on (held out for evaluation)
+    # exact | perturbed (a random stored copy per draw) | mixed (the exact fit or any copy, uniformly)
+    body_fit: str = "exact"
 
     def validate(self) -> tuple[str, str] | None:
         for key in (
@@ -122,6 +127,8 @@ class DataConfig:
                 return key, "must be at least 1"
         if self.workers < 0:
             return "workers", "must be >= 0"
+        if self.body_fit not in BODY_FITS:
+            return "body_fit", f"must be one of {', '.join(BODY_FITS)}, got {self.body_fit!r}"
         return None
 
 
@@ -207,6 +214,7 @@ class EvalConfig:
     mode: str = "single"  # single: one reconstruction per view, averaged; fused: one from all views
     samples: int = 10000  # surface samples per mesh for Chamfer / P2S / normal consistency
     seed: int = 0
+    body_fit: str = "exact"  # exact | perturbed (the shard's perturbed copy 0 replaces the exact fit)
 
     def validate(self) -> tuple[str, str] | None:
         if not self.yaws_deg:
@@ -215,6 +223,8 @@ class EvalConfig:
             return "mode", "must be 'single' or 'fused'"
         if self.samples < 1:
             return "samples", "must be at least 1"
+        if self.body_fit not in EVAL_BODY_FITS:
+            return "body_fit", f"must be one of {', '.join(EVAL_BODY_FITS)}, got {self.body_fit!r}"
         return None
 
 

@@ -9,7 +9,8 @@
   sequence depends only on the config and the shards: workers = 0 (in-process) and 1 give the same batches.
 - The position (epoch, batches taken per stream, whose turn it is) is saved in checkpoints; resuming
   restarts each stream and skips its consumed batches without decoding their images.
-- Per record: one sample set, `surface_points` of G_s and `occupancy_points` of G_o drawn from it,
+- Per record: one sample set, `surface_points` of G_s and `occupancy_points` of G_o drawn from it, one body
+  fit (`data.body_fit`: the exact one, or a perturbed copy from a [perturb] bake) for every body input,
   `views` random views, augmented consistently with their cameras (sesdf/augment.py); with several views,
   the occlusion gaps of every point in every view for the paper's fusion (sesdf/occlusion.py).
 """
@@ -54,14 +55,40 @@ def _pick(n: int, m: int, rng: np.random.Generator) -> np.ndarray:
     return rng.choice(n, size=m, replace=m > n)
 
 
+def perturbed_fit_count(rec, setting: str, value: str) -> int:
+    """The record's perturbed body fits; a setting that asks for them on a shard without any is one InputError."""
+    n = rec.num_perturbed_fits
+    if n == 0:
+        raise InputError(
+            f"{setting} is '{value}' but this shard has no perturbed body fits "
+            "(bake it with a recipe that has [perturb] enabled = true)",
+            rec.path,
+        )
+    return n
+
+
+def pick_body_fit(rec, mode: str, rng: np.random.Generator) -> int | None:
+    """The body fit of one example: None = the exact fit, c = perturbed copy c (see DataConfig.body_fit)."""
+    if mode == "exact":
+        return None  # draws nothing: exact-fit examples are what they were before the setting existed
+    n = perturbed_fit_count(rec, "data.body_fit", mode)
+    if mode == "perturbed":
+        return int(rng.integers(n))
+    c = int(rng.integers(n + 1))  # mixed: the exact fit or any copy, uniformly
+    return None if c == 0 else c - 1
+
+
 def needs_gaps(cfg: SesdfConfig, views: int) -> bool:
     return views > 1 and cfg.model.fusion in ("occlusion", "visibility")
 
 
 def make_example(rec, cfg: SesdfConfig, rng: np.random.Generator, train: bool = True) -> dict:
-    """Arrays for one record: G_s then G_o in `points`, the chosen views, their NDC calibrations."""
+    """Arrays for one record: G_s then G_o in `points`, the chosen views, their NDC calibrations. One body fit
+    (`data.body_fit`) gives the body vertices, the occlusion gaps and the body SDF/normals of the example."""
     d = cfg.data
-    s = rec.samples(int(rng.integers(rec.num_sample_sets)))
+    k = int(rng.integers(rec.num_sample_sets))
+    fit = pick_body_fit(rec, d.body_fit, rng)
+    s = rec.samples(k, fit)
     si = _pick(len(s["surface_points"]), d.surface_points, rng)
     oi = _pick(len(s["occupancy_points"]), d.occupancy_points, rng)
     points = np.concatenate([s["surface_points"][si], s["occupancy_points"][oi]]).astype(np.float32)
@@ -76,10 +103,11 @@ def make_example(rec, cfg: SesdfConfig, rng: np.random.Generator, train: bool = 
         images.append(image)
         calibs.append(calib)
         raw.append(ndc)
-    body_v = np.asarray(rec.body_vertices, dtype=np.float32)
+    body_v = np.asarray(rec.body_vertices_of(fit), dtype=np.float32)
     out = {
         "id": rec.id,
         "views": [int(i) for i in views],
+        "body_fit": fit,  # None = exact, else the perturbed copy (not collated: for tracing and tests)
         "images": np.stack(images),
         "calib": np.stack(calibs).astype(np.float32),
         "points": points,
@@ -283,9 +311,13 @@ class ShardLoader:
         unknown = sorted(set(cfg.data.holdout) - set(ds.subject_ids))
         if unknown:
             raise InputError(f"data.holdout names {unknown[0]!r}, which is not in these shards", self.shards)
-        self.num_records = len(set(ds.subject_ids) - set(cfg.data.holdout))
+        trained = sorted(set(ds.subject_ids) - set(cfg.data.holdout))
+        self.num_records = len(trained)
         if self.num_records == 0:
             raise InputError("every subject is held out: nothing to train on", self.shards)
+        if cfg.data.body_fit != "exact":  # fail before any worker starts, not at the first batch
+            for sid in trained:
+                perturbed_fit_count(ds.subject(sid), "data.body_fit", cfg.data.body_fit)
         self._procs: list = []
         self._commands: list = []
         self._results: list = []

@@ -3,7 +3,8 @@
 Views: the shard views nearest the yaws 0, 45, ..., 315 (the paper's protocol). Mode "single" reconstructs
 from each view alone and averages a subject's scores over its views (single-view results); mode "fused"
 reconstructs once from all of them (multi-view). Ground truth: the subject's G_s samples (all sample
-sets) and their normals; see sesdf/metrics.py for the distance conventions.
+sets) and their normals; see sesdf/metrics.py for the distance conventions. Body: the exact fit, or with
+`eval.body_fit = "perturbed"` the shard's perturbed copy 0 (robustness to an imperfect test-time fit).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import numpy as np
 from datagen.errors import InputError
 from sesdf.checkpoint import atomic_write_text
 from sesdf.config import EvalConfig, ReconstructConfig
-from sesdf.data import open_dataset
+from sesdf.data import open_dataset, perturbed_fit_count
 from sesdf.metrics import SurfaceTruth, mesh_metrics
 from sesdf.reconstruct import (
     BodyGridFeatures,
@@ -72,7 +73,8 @@ class EvalReport:
     def to_markdown(self) -> str:
         s = self.settings
         lines = [
-            f"Mode **{s.get('mode')}**, grid {s.get('resolution')}, {s.get('samples')} samples per surface. "
+            f"Mode **{s.get('mode')}**, {s.get('body_fit', 'exact')} body fit, grid {s.get('resolution')}, "
+            f"{s.get('samples')} samples per surface. "
             "Chamfer = (gt->pred + pred->gt) / 2 and P2S = gt samples -> predicted mesh, mean point-to-surface "
             "distances in cm; NC = normal consistency (mean |cos|, both directions; 1 is best).",
             "",
@@ -120,6 +122,14 @@ def subject_truth(rec) -> SurfaceTruth:
     )
 
 
+def eval_body_vertices(rec, body_fit: str) -> np.ndarray:
+    """The body the reconstruction conditions on: the exact fit, or perturbed copy 0."""
+    if body_fit == "exact":
+        return rec.body_vertices
+    perturbed_fit_count(rec, "eval.body_fit", body_fit)
+    return rec.body_vertices_of(0)
+
+
 def evaluate(
     ckpt: str | Path,
     shards: str | Path,
@@ -143,8 +153,9 @@ def evaluate(
         picks = nearest_views(rec.yaws_deg, ecfg.yaws_deg)
         views = [rec.view(i) for i in picks]
         truth = subject_truth(rec)
-        grid = body_grid(rec.body_vertices, rcfg.resolution, rcfg.padding)
-        feats = BodyGridFeatures(rec.body_vertices.astype(np.float64), rec.body_faces, grid, rcfg.chunk)
+        body_v = eval_body_vertices(rec, ecfg.body_fit)
+        grid = body_grid(body_v, rcfg.resolution, rcfg.padding)
+        feats = BodyGridFeatures(body_v.astype(np.float64), rec.body_faces, grid, rcfg.chunk)
         groups = [[v] for v in views] if ecfg.mode == "single" else [views]
         scores, empty = [], 0
         for group in groups:
@@ -171,6 +182,7 @@ def evaluate(
         "resolution": rcfg.resolution,
         "samples": ecfg.samples,
         "yaws": list(ecfg.yaws_deg),
+        "body_fit": ecfg.body_fit,
     }
     report = EvalReport(rows, settings)
     if out_dir is not None:

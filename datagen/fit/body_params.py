@@ -18,22 +18,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from datagen.errors import InputError
-
-# The 12 joints ICON perturbs, in ANNY's names: hips, knees, shoulders, elbows, two spine joints, neck, head.
-DEFAULT_POSE_JOINTS = (
-    "upperleg01.L",
-    "upperleg01.R",
-    "lowerleg01.L",
-    "lowerleg01.R",
-    "upperarm01.L",
-    "upperarm01.R",
-    "lowerarm01.L",
-    "lowerarm01.R",
-    "spine03",
-    "spine01",
-    "neck01",
-    "head",
-)
+from datagen.fit.perturb_settings import DEFAULT_POSE_JOINTS  # ICON's 12; align/selfcalib import it here
 
 
 def similarity_matrix(x: np.ndarray, pivot: np.ndarray) -> np.ndarray:

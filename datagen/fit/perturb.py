@@ -13,34 +13,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from datagen.fit.body_params import DEFAULT_POSE_JOINTS, AnnyPoseShape, anny_model_to_frame
+from datagen.fit.body_params import AnnyPoseShape, anny_model_to_frame
+from datagen.fit.perturb_settings import PerturbSettings  # re-exported: the section lives in a light module
 from datagen.subjects.record import BodyFit, apply_transform
-
-
-@dataclass(frozen=True)
-class PerturbSettings:
-    """The `[perturb]` section of a recipe: noisy copies of each subject's body fit."""
-
-    enabled: bool = False
-    copies: int = 1  # perturbed fits per subject (each from its own generator)
-    joints: tuple[str, ...] = DEFAULT_POSE_JOINTS  # ANNY joints whose pose gets noise
-    pose_sigma_rad: float = 0.05  # normal noise per axis-angle component
-    shape_sigma: float = 0.05  # normal noise per ANNY phenotype (clipped to [0, 1])
-    rotation_deg: float = 2.0  # global rotation: uniform axis, angle uniform in [0, rotation_deg]
-    translation_m: float = 0.01  # global translation: uniform in a ball of this radius
-    scale: float = 0.01  # global scale: uniform in [1 - scale, 1 + scale]
-
-    def validate(self) -> tuple[str, str] | None:
-        if self.copies < 1:
-            return "copies", "must be at least 1"
-        for key in ("pose_sigma_rad", "shape_sigma", "rotation_deg", "translation_m", "scale"):
-            if getattr(self, key) < 0:
-                return key, "must be >= 0"
-        if self.rotation_deg > 180.0:
-            return "rotation_deg", "must be at most 180"
-        if self.scale >= 1.0:
-            return "scale", "must be below 1"
-        return None
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,7 @@ from datagen.errors import InputError
 from datagen.fit.adam import Adam
 from datagen.fit.align import FitLevel
 from datagen.fit.body_params import DEFAULT_POSE_JOINTS, AnnyPoseShape, FixedShape, anny_model_to_frame
+from datagen.fit.displacement import SmoothOffsets, unit_vertex_normals
 from datagen.fit.silhouette import SilhouetteRenderer, hard_iou, resize_mask
 from datagen.render.camera import Camera
 from datagen.shards.atomic import atomic_write_bytes
@@ -63,6 +64,13 @@ class SelfCalibSettings:
     lr_pose: float = 0.03
     lr_shape: float = 0.02
     pose_prior: float = 1.0
+    # The clothing layer (datagen/fit/displacement.py): a smooth offset along the body's normals, shared by
+    # every view and fitted with the cameras, so clothed masks do not pull the cameras off the body.
+    clothing: bool = False
+    clothing_smoothness: float = 20.0  # lambda of (I + lambda L)
+    lr_clothing: float = 0.003  # metres per step at lr_scale 1
+    clothing_weight: float = 1.0  # per square metre of mean squared offset (a weak pull towards the body)
+    clothing_inward_weight: float = 100.0  # per square metre of mean squared inward offset (clothes lie outside)
     eval_spp: int = 16
     seed: int = 0
 
@@ -75,6 +83,7 @@ class SelfCalibResult:
     iou_after: tuple[float, ...]
     seconds: float
     history: list[float] = field(default_factory=list)
+    offsets: np.ndarray | None = None  # with `clothing`: the fitted offset of each body vertex (metres)
 
     def to_dict(self) -> dict:
         return {
@@ -170,6 +179,8 @@ def selfcalibrate(
     current = list(initial_cameras)
     history: list[float] = []
     step = 0
+    clothing = SmoothOffsets(body.faces, n_body, settings.clothing_smoothness) if settings.clothing else None
+    u_clothing = np.zeros(n_body)
     for level_index, level in enumerate(settings.levels):
         scale = level.resolution / max(width, height)
         size = {"width": max(8, round(width * scale)), "height": max(8, round(height * scale))}
@@ -188,24 +199,31 @@ def selfcalibrate(
         optimisers = [Adam(len(CAMERA_FIELDS)) for _ in masks]
         opt_shared = Adam(len(shared_idx))
         opt_shape = Adam(shape_model.size)
+        opt_clothing = Adam(n_body, uniform=True)
         fit_shape = shape_model.size > 0 and level_index >= settings.pose_from_level
         jacobian = None
         points = shape_model.points(x_shape)
+        normals = unit_vertex_normals(points[:n_body], body.faces) if clothing else None
         for it in range(level.iterations):
             if fit_shape and it > 0:
                 points = shape_model.points(x_shape)
+                normals = unit_vertex_normals(points[:n_body], body.faces) if clothing else None
+            surface = points[:n_body]
+            if clothing is not None:
+                offsets = clothing.offsets(u_clothing)
+                surface = surface + offsets[:, None] * normals
             moves = [
                 anchor @ view_similarity(camera_with(c, phi))
                 for c, phi, anchor in zip(base, phis, anchors, strict=True)
             ]
-            moved = [points[:n_body] @ g[:3, :3].T + g[:3, 3] for g in moves]
+            moved = [surface @ g[:3, :3].T + g[:3, 3] for g in moves]
             views = renderer.loss_and_grad(moved, targets, seed=(settings.seed * 1_000_003 + step) % (2**31))
             loss = float(np.mean([v.loss for v in views]))
             grad_points = np.zeros_like(points)
             grads = []
             for k, view in enumerate(views):
                 grads.append(
-                    _camera_gradient(base[k], phis[k], anchors[k], points[:n_body], view.grad) / len(views)
+                    _camera_gradient(base[k], phis[k], anchors[k], surface, view.grad) / len(views)
                 )
                 grad_points[:n_body] += view.grad @ moves[k][:3, :3] / len(views)
             if kp_targets is not None:
@@ -228,6 +246,16 @@ def selfcalibrate(
                 g_shape = np.einsum("nc,nck->k", grad_points, jacobian) + 2 * settings.pose_prior * x_shape
                 loss += settings.pose_prior * float(x_shape @ x_shape)
                 x_shape = opt_shape.step(x_shape, g_shape, lr_shape * level.lr_scale)
+            if clothing is not None:
+                inward = np.minimum(offsets, 0.0)
+                loss += (settings.clothing_weight * float(np.mean(offsets**2))
+                         + settings.clothing_inward_weight * float(np.mean(inward**2)))  # fmt: skip
+                g_offsets = np.einsum("nc,nc->n", grad_points[:n_body], normals) + (
+                    2.0 * (settings.clothing_weight * offsets + settings.clothing_inward_weight * inward) / n_body
+                )
+                u_clothing = opt_clothing.step(
+                    u_clothing, clothing.gradient(g_offsets), settings.lr_clothing * level.lr_scale
+                )
             history.append(loss)
             step += 1
         current = [
@@ -251,8 +279,15 @@ def selfcalibrate(
     out_body = replace(body, vertices=points[:n_body], params=shape_model.params(x_shape) or body.params)
     if isinstance(shape_model, AnnyPoseShape):
         out_body = replace(out_body, joints=points[n_body:])
-    iou_after = _ious(masks, cameras, out_body.vertices, body.faces, settings)
-    return SelfCalibResult(cameras, out_body, iou_before, iou_after, time.perf_counter() - started, history)
+    offsets = None
+    dressed = out_body.vertices
+    if clothing is not None:
+        offsets = np.round(clothing.offsets(u_clothing), 6)
+        dressed = dressed + offsets[:, None] * unit_vertex_normals(dressed, body.faces)
+    iou_after = _ious(masks, cameras, dressed, body.faces, settings)
+    return SelfCalibResult(
+        cameras, out_body, iou_before, iou_after, time.perf_counter() - started, history, offsets
+    )
 
 
 def write_cameras(path: str | Path, result: SelfCalibResult) -> None:

@@ -82,16 +82,9 @@ class LiveProgress:
         self._bar = None
 
     def __enter__(self) -> LiveProgress:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+        from datagen.progress_bar import progress_bar
 
-        columns = (
-            TextColumn("{task.description}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeElapsedColumn(),
-            TextColumn("{task.fields[line]}"),
-        )
-        self._progress = Progress(*columns, transient=False)
+        self._progress = progress_bar("{task.fields[line]}", eta=False)
         self._progress.__enter__()
         self._bar = self._progress.add_task("baking (dask)", total=None, line="connecting")
         return self

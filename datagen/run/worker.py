@@ -1,4 +1,4 @@
-"""The one-subject bake: load -> canonical -> validate -> sample -> render -> write shard -> status.
+"""The one-subject bake: load -> canonical -> validate -> sample (+ perturbed fits) -> render -> write shard -> status.
 
 `bake_subject` is a plain module-level function of a picklable task, so any executor (local pool,
 Dask) can run it; it never raises: a subject's failure comes back as a status with a one-line error.
@@ -92,13 +92,15 @@ def _bake(task: SubjectTask) -> dict:
     subject = validate_subject(to_canonical(load_subject(task.path)), task.path)
     if subject.id != task.subject_id:  # discovery and loading must agree on the id the shard is named by
         subject = _renamed(subject, task.subject_id)
-    samples = sample_subject(subject, recipe.sample, recipe.seed)
+    samples = sample_subject(subject, recipe.sample, recipe.seed, recipe.perturb)
     render = recipe.render
     options = (render.image_format, render.jpeg_quality, render.exr_compression)
     with ShardWriter(task.out_dir, task.subject_id, *options) as writer:
         writer.add_body(subject.body.vertices, subject.body.faces)
-        for arrays in samples.sets:
-            writer.add_sample_set(arrays)
+        for copy in samples.perturbed:
+            writer.add_perturbed_body(copy.vertices)
+        for k, arrays in enumerate(samples.sets):
+            writer.add_sample_set(arrays, [copy.sets[k] for copy in samples.perturbed])
         for view in render_subject(subject, recipe):
             writer.add_view(shard_view(view))
         meta = {
@@ -107,6 +109,8 @@ def _bake(task: SubjectTask) -> dict:
             "source_to_canonical": np.asarray(subject.source_to_frame).tolist(),
             "provenance": {k: subject.provenance[k] for k in PORTABLE_PROVENANCE if k in subject.provenance},
         }
+        if samples.perturbed:
+            meta["perturbed_fits"] = samples.perturbed_info
         return writer.finish(meta, recipe.digest())
 
 

@@ -6,6 +6,10 @@ SHARDS/
     {id}/subject.json          per-subject metadata (views, yaws, body height, sampling methods)
     {id}/subject.body.npz      body mesh: vertices float32 (Nb, 3), faces uint16 (int32 past 65,535 vertices)
     {id}/subject.samples_{k:03d}.npz   sample set k (datagen.sample.subject_samples.SAMPLE_KEYS)
+    {id}/subject.body_perturbed_{c:02d}.npz             perturbed body fit c ([perturb] recipes): vertices
+                                                        float32 (Nb, 3); the faces are subject.body's
+    {id}/subject.samples_{k:03d}_perturbed_{c:02d}.npz  set k's body features for perturbed fit c
+                                                        (datagen.sample.subject_samples.BODY_FEATURE_KEYS)
     {id}/view_{i:04d}.rgb.png|jpg      shaded image, 8-bit sRGB
     {id}/view_{i:04d}.mask.png         anti-aliased coverage, 8-bit
     {id}/view_{i:04d}.json             camera (datagen.render.camera.Camera.to_dict) + variation values
@@ -59,6 +63,14 @@ def body_member(subject_id: str) -> str:
 
 def samples_member(subject_id: str, k: int) -> str:
     return f"{subject_id}/subject.samples_{k:03d}.npz"
+
+
+def perturbed_body_member(subject_id: str, c: int) -> str:
+    return f"{subject_id}/subject.body_perturbed_{c:02d}.npz"
+
+
+def perturbed_samples_member(subject_id: str, k: int, c: int) -> str:
+    return f"{subject_id}/subject.samples_{k:03d}_perturbed_{c:02d}.npz"
 
 
 def view_member(subject_id: str, i: int, part: str) -> str:

@@ -87,10 +87,37 @@ class SubjectRecord:
     def body_faces(self) -> np.ndarray:
         return self._body["faces"].astype(np.int32)  # stored as uint16 where the indices fit
 
-    def samples(self, k: int) -> dict[str, np.ndarray]:
+    @property
+    def num_perturbed_fits(self) -> int:
+        """Perturbed copies of the body fit stored beside the exact one (0 unless baked with [perturb])."""
+        return int(self.meta.get("perturbed_fits", {}).get("count", 0))
+
+    def body_vertices_of(self, fit: int | None = None) -> np.ndarray:
+        """The vertices of the exact body fit (fit None) or of perturbed copy `fit`; the faces are `body_faces`."""
+        c = self._fit_no(fit)
+        if c is None:
+            return self.body_vertices
+        return encode.decode_npz(self.read_member(layout.perturbed_body_member(self.id, c)))["vertices"]
+
+    def samples(self, k: int, fit: int | None = None) -> dict[str, np.ndarray]:
+        """Sample set k; its body features (`*_body_sdf`, `*_body_normals`, `*_body_closest_points`) are the
+        exact fit's (fit None) or perturbed copy `fit`'s, at the same points."""
         if not 0 <= k < self.num_sample_sets:
             raise IndexError(f"{self.id}: sample set {k} out of range (has {self.num_sample_sets})")
-        return encode.decode_npz(self.read_member(layout.samples_member(self.id, k)))
+        c = self._fit_no(fit)
+        arrays = encode.decode_npz(self.read_member(layout.samples_member(self.id, k)))
+        if c is not None:
+            arrays.update(encode.decode_npz(self.read_member(layout.perturbed_samples_member(self.id, k, c))))
+        return arrays
+
+    def _fit_no(self, fit) -> int | None:
+        if fit is None:
+            return None
+        n = self.num_perturbed_fits
+        if isinstance(fit, bool) or not isinstance(fit, int | np.integer) or not 0 <= fit < n:
+            hint = "" if n else "; bake with [perturb] enabled = true to store perturbed fits"
+            raise IndexError(f"{self.id}: perturbed body fit {fit!r} out of range (has {n}{hint})")
+        return int(fit)
 
     def view_meta(self, i: int) -> dict:
         return encode.decode_json(self.read_member(layout.view_member(self.id, self._view_no(i), "json")))

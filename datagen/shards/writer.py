@@ -14,6 +14,7 @@ import hashlib
 import io
 import os
 import tarfile
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -66,7 +67,8 @@ def _output_error(e: OSError, target: Path) -> OutputError:
 
 
 class ShardWriter:
-    """with ShardWriter(folder, id, ...) as w: w.add_body(..); w.add_sample_set(..); w.add_view(..); w.finish(meta)"""
+    """with ShardWriter(folder, id, ...) as w: w.add_body(..); [w.add_perturbed_body(..)]; w.add_sample_set(..);
+    w.add_view(..); w.finish(meta)"""
 
     def __init__(
         self,
@@ -87,6 +89,7 @@ class ShardWriter:
         self._members: list[dict] = []
         self._views: list[dict] = []
         self._sample_sets = 0
+        self._perturbed_fits = 0
         # The subject's own parts go after the views, next to subject.json (which needs the view count), so
         # the members of webdataset key "{id}/subject" are consecutive in the tar.
         self._subject_parts: list[tuple[str, bytes]] = []
@@ -145,9 +148,29 @@ class ShardWriter:
         }
         self._subject_parts.append((layout.body_member(self.subject_id), encode.encode_npz(arrays)))
 
-    def add_sample_set(self, arrays: dict[str, np.ndarray]) -> None:
-        name = layout.samples_member(self.subject_id, self._sample_sets)
+    def add_perturbed_body(self, vertices: np.ndarray) -> None:
+        """Perturbed body fit c (c = the number added before it): vertices only, the exact body's faces.
+        Add every copy before the first sample set, which then carries body features for each of them."""
+        if self._sample_sets:
+            raise ValueError("add the perturbed body fits before the sample sets")
+        name = layout.perturbed_body_member(self.subject_id, self._perturbed_fits)
+        arrays = {"vertices": np.asarray(vertices, dtype=np.float32)}
         self._subject_parts.append((name, encode.encode_npz(arrays)))
+        self._perturbed_fits += 1
+
+    def add_sample_set(
+        self, arrays: dict[str, np.ndarray], perturbed: Sequence[dict[str, np.ndarray]] = ()
+    ) -> None:
+        """Sample set k (the exact fit's body features in `arrays`) and, per perturbed fit c, its body features."""
+        if len(perturbed) != self._perturbed_fits:
+            raise ValueError(
+                f"sample set needs body features for {self._perturbed_fits} perturbed fits, got {len(perturbed)}"
+            )
+        k = self._sample_sets
+        self._subject_parts.append((layout.samples_member(self.subject_id, k), encode.encode_npz(arrays)))
+        for c, features in enumerate(perturbed):
+            name = layout.perturbed_samples_member(self.subject_id, k, c)
+            self._subject_parts.append((name, encode.encode_npz(features)))
         self._sample_sets += 1
 
     def add_view(self, view: ShardView) -> None:
@@ -190,6 +213,11 @@ class ShardWriter:
             "recipe_digest": recipe_digest,
             **_plain(meta),
         }
+        # The count is the members written (the caller's meta adds settings and drawn values); the key is
+        # absent without copies, so shards of recipes that do not perturb keep their bytes.
+        fits = subject_meta.pop("perturbed_fits", None)
+        if self._perturbed_fits or fits:
+            subject_meta["perturbed_fits"] = {**(fits or {}), "count": self._perturbed_fits}
         for name, data in self._subject_parts:
             self._add(name, data)
         self._add(layout.subject_member(self.subject_id), encode.encode_json(subject_meta, compact=True))

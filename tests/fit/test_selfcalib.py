@@ -61,3 +61,34 @@ def test_mismatched_inputs_are_clear_errors():
         selfcalibrate(masks, truth[:1], body, SETTINGS)
     with pytest.raises(InputError, match="values must lie in"):
         selfcalibrate([masks[0] * 255, masks[1]], truth, body, SETTINGS)
+
+
+
+def test_the_clothing_layer_explains_a_coat_and_frees_the_yaws():
+    # A denser figure in a 5 cm 'coat' (its surface moved out along the normals): the naked figure matched to
+    # the coated masks turns the cameras to look wider; the clothing layer takes up the coat instead.
+    import trimesh
+
+    from datagen.fit.displacement import unit_vertex_normals
+
+    mesh = figure_mesh()
+    v, f = trimesh.remesh.subdivide(*trimesh.remesh.subdivide(mesh.vertices, mesh.faces))
+    body = BodyFit(v, f, np.zeros((0, 3)), "mesh")
+    coated = v + 0.05 * unit_vertex_normals(v, f)
+    truth = [Camera(64, 64, yaw_deg=y, half_height=1.0, target=(0.1, 0.0, 0.0)) for y in (20.0, 75.0, 150.0)]
+    renderer = SilhouetteRenderer(f, truth, spp=16)
+    masks = [renderer.render(coated, k, seed=9) for k in range(3)]
+    start = [replace(c, yaw_deg=c.yaw_deg + d) for c, d in zip(truth, (-8.0, 9.0, -7.0), strict=True)]
+
+    def relative_yaw_error(cameras):
+        return max(abs((c.yaw_deg - cameras[0].yaw_deg) - (t.yaw_deg - truth[0].yaw_deg))
+                   for c, t in zip(cameras, truth, strict=True))  # fmt: skip
+
+    naked = selfcalibrate(masks, start, body, SETTINGS)
+    dressed = selfcalibrate(masks, start, body, replace(SETTINGS, clothing=True, lr_clothing=0.006,
+                                                        clothing_smoothness=5.0))  # fmt: skip
+    assert naked.offsets is None and dressed.offsets.shape == (len(v),)
+    assert relative_yaw_error(dressed.cameras) < 3.5
+    assert relative_yaw_error(dressed.cameras) < relative_yaw_error(naked.cameras) / 3
+    assert 0.025 < float(np.median(dressed.offsets)) < 0.06  # most of the coat, found from 3 masks
+    assert np.mean(dressed.iou_after) > np.mean(naked.iou_after) + 0.05

@@ -50,3 +50,38 @@ def test_occupancy_split_offsets_and_labels_on_a_sphere():
     np.testing.assert_allclose(s["surface_body_sdf"], 0.1, atol=0.01)
     lo, hi = np.asarray(out.info["occupancy_box_m"])
     assert np.all(s["occupancy_points"] >= lo - 5 * sigma) and np.all(s["occupancy_points"] <= hi + 5 * sigma)
+
+
+def test_perturbed_copies_get_their_own_body_features_and_leave_the_exact_ones():
+    from datagen.fit.perturb import PerturbSettings, perturb_fit
+    from datagen.render.views import subject_seed
+    from datagen.sample.body_features import body_features
+    from datagen.sample.seeding import perturb_rng
+    from datagen.sample.subject_samples import BODY_FEATURE_KEYS
+
+    subject = primitive_subject()
+    perturb = PerturbSettings(enabled=True, copies=2, rotation_deg=10.0, translation_m=0.05)
+    out = sample_subject(subject, SETTINGS, seed=7, perturb=perturb)
+    plain = sample_subject(subject, SETTINGS, seed=7)
+    assert plain.perturbed == [] and plain.perturbed_info == {}
+    for got, want in zip(out.sets, plain.sets, strict=True):
+        for key in SAMPLE_KEYS:
+            np.testing.assert_array_equal(got[key], want[key])
+    assert len(out.perturbed) == 2 and out.perturbed_info["count"] == 2
+    assert out.perturbed_info["settings"]["copies"] == 2
+    for c, copy in enumerate(out.perturbed):
+        rng = perturb_rng(7, subject.id, c)
+        assert rng.integers(1 << 62) == np.random.default_rng(
+            [7, subject_seed(subject.id), 1000 + c]
+        ).integers(1 << 62)
+        expected = perturb_fit(subject.body, perturb, perturb_rng(7, subject.id, c))
+        np.testing.assert_array_equal(copy.vertices, expected.body.vertices)
+        assert copy.values == expected.values == out.perturbed_info["copies"][c]
+        assert len(copy.sets) == SETTINGS.sample_sets
+        for k, features in enumerate(copy.sets):
+            assert sorted(features) == sorted(BODY_FEATURE_KEYS)
+            points = out.sets[k]["occupancy_points"].astype(np.float64)
+            f = body_features(copy.vertices, subject.body.faces, points)
+            np.testing.assert_allclose(features["occupancy_body_sdf"], f.sdf, atol=1e-6)
+            assert np.abs(features["occupancy_body_sdf"] - out.sets[k]["occupancy_body_sdf"]).max() > 0.01
+    assert not np.allclose(out.perturbed[0].vertices, out.perturbed[1].vertices)

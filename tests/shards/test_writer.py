@@ -14,6 +14,7 @@ import pytest
 
 from datagen.errors import OutputError
 from datagen.shards.atomic import is_temporary, remove_stale_temporaries
+from datagen.shards.reader import SubjectRecord
 from datagen.shards.writer import ShardWriter
 from tests.shards.fixtures import write_shard
 
@@ -99,3 +100,23 @@ def test_disk_full_leaves_no_partial_shard(tmp_path):
     assert run.returncode == 3, run.stderr
     assert "cannot write the shard" in run.stdout and run.stdout.count("\n") == 1
     assert list(tmp_path.iterdir()) == []
+
+
+def test_perturbed_fits_must_come_before_the_sample_sets_and_match_them(tmp_path):
+    sdf = {"surface_body_sdf": np.zeros(4, np.float32)}
+    with ShardWriter(tmp_path, "p") as w:
+        w.add_body(np.zeros((3, 3)), np.array([[0, 1, 2]]))
+        w.add_perturbed_body(np.ones((3, 3)))
+        with pytest.raises(ValueError, match="body features for 1 perturbed fits, got 0"):
+            w.add_sample_set({"surface_points": np.zeros((4, 3), np.float32)})
+        w.add_sample_set({"surface_points": np.zeros((4, 3), np.float32)}, [sdf])
+        with pytest.raises(ValueError, match="before the sample sets"):
+            w.add_perturbed_body(np.ones((3, 3)))
+        index = w.finish({"perturbed_fits": {"count": 5, "copies": [{"scale": 1.0}]}}, "digest")
+    names = [m["name"] for m in index["members"]]
+    assert names == ["p/subject.body.npz", "p/subject.body_perturbed_00.npz", "p/subject.samples_000.npz",
+                     "p/subject.samples_000_perturbed_00.npz", "p/subject.json"]  # fmt: skip
+    rec = SubjectRecord(tmp_path / "p.index.json")
+    assert rec.num_perturbed_fits == 1  # the members written, whatever the caller's meta said
+    np.testing.assert_array_equal(rec.body_vertices_of(0), np.ones((3, 3), np.float32))
+    assert rec.samples(0, fit=0)["surface_body_sdf"].shape == (4,)

@@ -5,8 +5,9 @@ Alignment: perturb each subject's exact ANNY fit (rotation up to 10 deg, transla
 5%, pose noise 0.05 rad on 12 joints), align it to the clothed scan, report the recovered error (rotation
 deg, translation cm, scale %, vertex error cm against the exact fit) and the seconds per subject.
 Self-calibration: 3- and 4-view sets at unknown yaws (initial yaws up to 10 deg off, one scale 3% off),
-report the recovered relative yaw error in degrees, for masks of the body itself (what silhouettes can pin),
-masks of the clothed scan with 2D keypoints (1.5 px noise), and (full run) clothed masks alone.
+report the recovered relative yaw error in degrees (the largest over the views), with the default settings
+(the clothing layer on), for masks of every subject's clothed scan, without and with 2D keypoints (1.5 px
+noise); and on the first subject, masks of the body itself and (full run) clothed masks with the layer off.
 
     .venv/bin/python scripts/bench_align.py            # full: 4 subjects, default settings
     .venv/bin/python scripts/bench_align.py --quick    # about a minute: 1 subject, quick settings
@@ -176,18 +177,26 @@ def main() -> None:
         )
         rows = bench_alignment(subjects, settings, pose, args.seed)
         print(
-            "self-calibration (masks of the clothed scan, the exact body; initial yaws up to 10 deg off)",
+            "self-calibration (the exact body, default settings with the clothing layer; initial yaws up to 10 deg off)",
             flush=True,
         )
         res = 128 if args.quick else 256
         body_only = replace(subjects[0], scan=ScanMesh(subjects[0].body.vertices, subjects[0].body.faces))
-        variants = [("body masks", body_only, False), ("clothed masks + keypoints", subjects[0], True)]
-        if not args.quick:
-            variants.append(("clothed masks", subjects[0], False))
+        naked = replace(calib, clothing=False)
+        # Clothed masks on every subject; the two reference cases (body masks, no clothing layer) on the first.
+        variants = [("clothed masks", subjects, False, calib), ("clothed masks + keypoints", subjects, True, calib),
+                    ("body masks", [body_only], False, calib)]  # fmt: skip
+        if not args.quick:  # what the clothing layer is for: the naked body alone on clothed masks
+            variants.append(("clothed masks, no clothing layer", subjects[:1], False, naked))
         yaw = {}
-        for name, subject, kp in variants:
+        for name, group, kp, how in variants:
             print(f" {name}:", flush=True)
-            yaw[name] = [bench_selfcalib(subject, n, calib, res, args.seed, kp)["max_deg"] for n in (3, 4)]
+            errors = [[bench_selfcalib(s, n, how, res, args.seed, kp)["max_deg"] for n in (3, 4)] for s in group]
+            yaw[name] = np.max(errors, axis=0)  # the worst subject, for 3 and 4 views
+            if len(group) > 1:
+                print(f"  worst of {len(group)} subjects: {yaw[name][0]:.2f} / {yaw[name][1]:.2f} deg (3 / 4 views); "
+                      f"median {np.median(np.asarray(errors)[:, 0]):.2f} / {np.median(np.asarray(errors)[:, 1]):.2f}",
+                      flush=True)  # fmt: skip
     med = float(np.median([r["vertex_cm"] for r in rows]))
     secs = float(np.mean([r["seconds"] for r in rows]))
     cpu = float(np.mean([r["cpu_seconds"] for r in rows]))
@@ -196,11 +205,11 @@ def main() -> None:
         f"bench_align {'quick' if args.quick else 'full'}: median vertex error {med:.2f} cm (start "
         f"{np.median([r['start_cm'] for r in rows]):.2f} cm), rotation {np.median([r['rot_deg'] for r in rows]):.2f} deg, "
         f"translation {np.median([r['trans_cm'] for r in rows]):.2f} cm, {secs:.1f} s/subject wall ({cpu:.1f} s CPU); relative yaw error "
-        + ", ".join(f"{name} {a:.2f}/{b:.2f} deg (3/4 views)" for name, (a, b) in yaw.items())
+        + ", ".join(f"{name} {a:.2f}/{b:.2f} deg (3/4 views, worst subject)" for name, (a, b) in yaw.items())
         + f"; load {load:.1f} on "
         f"{os.cpu_count()} CPUs; targets: <1 cm, <2 deg, <60 s: "
-        + ("met" if med < 1 and max(yaw["body masks"]) < 2 and secs < 60 else "NOT all met")
-        + " (yaw judged on body masks)"
+        + ("met" if med < 1 and max(yaw["clothed masks"]) < 2 and secs < 60 else "NOT all met")
+        + " (yaw judged on clothed masks without keypoints)"
     )
 
 

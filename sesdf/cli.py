@@ -116,9 +116,25 @@ def reconstruct_command(
     cameras: Annotated[
         Path | None,
         typer.Option(
-            "--cameras", help="JSON list of Camera.to_dict, one per image (default: datagen's framing)."
+            "--cameras",
+            help="JSON list of Camera.to_dict, one per image (default: uncalibrated, see --initial-yaws).",
         ),
     ] = None,
+    initial_yaws: Annotated[
+        str | None,
+        typer.Option(
+            "--initial-yaws",
+            help="Without --cameras: comma-separated yaw guesses in degrees, one per image, within ~10 degrees "
+            "(default: spread evenly over 360); self-calibration recovers the cameras from the masks.",
+        ),
+    ] = None,
+    self_calibrate: Annotated[
+        bool,
+        typer.Option(
+            "--self-calibrate/--no-self-calibrate",
+            help="Without --cameras: recover the cameras from the masks and the body (else use the guesses).",
+        ),
+    ] = True,
     resolution: Annotated[
         int | None, typer.Option("--resolution", help="Grid cells along the longest side.")
     ] = None,
@@ -126,10 +142,20 @@ def reconstruct_command(
     """Reconstruct a clothed mesh from images, masks and a body fit (grid occupancy + marching cubes)."""
     from sesdf.reconstruct import reconstruct_files
 
+    yaws = None
+    if initial_yaws is not None:
+        try:
+            yaws = [float(y) for y in initial_yaws.split(",") if y.strip()]
+        except ValueError:
+            fail(f"--initial-yaws must be comma-separated numbers, got {initial_yaws!r}")
     try:
-        path, nv, nf = reconstruct_files(ckpt, images, masks, body, out, cameras, resolution)
+        path, nv, nf, cams = reconstruct_files(
+            ckpt, images, masks, body, out, cameras, resolution, yaws, self_calibrate
+        )
     except DatagenError as e:
         fail(str(e))
+    if cams is not None:
+        typer.echo(f"self-calibrated {len(images)} cameras -> {cams}")
     typer.echo(f"wrote {path} ({nv} vertices, {nf} faces)")
 
 

@@ -11,6 +11,7 @@ import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -25,6 +26,9 @@ from sesdf.checkpoint import checkpoint_config, load_checkpoint
 from sesdf.config import ReconstructConfig, SesdfConfig
 from sesdf.model import SeSDFNet
 from sesdf.occlusion import view_gaps
+
+if TYPE_CHECKING:
+    from datagen.fit.selfcalib import SelfCalibSettings
 
 
 @dataclass(frozen=True)
@@ -197,11 +201,20 @@ def read_cameras(path: str | Path, count: int) -> list[Camera]:
 
 
 def default_cameras(
-    count: int, width: int, height: int, body_height: float, fill: float = 0.9
+    count: int,
+    width: int,
+    height: int,
+    body_height: float,
+    fill: float = 0.9,
+    yaws: list[float] | None = None,
 ) -> list[Camera]:
-    """datagen's default framing: yaws spread over 360 degrees, orthographic, the body filling `fill`."""
+    """datagen's default framing: orthographic, the body filling `fill`, at `yaws` (default: spread evenly
+    over 360 degrees)."""
     half = framing_half_height(body_height, fill)
-    return [Camera(width, height, yaw_deg=360.0 * i / count, half_height=half) for i in range(count)]
+    yaws = [360.0 * i / count for i in range(count)] if yaws is None else list(yaws)
+    if len(yaws) != count:
+        raise InputError(f"got {len(yaws)} initial yaws for {count} images")
+    return [Camera(width, height, yaw_deg=float(y), half_height=half) for y in yaws]
 
 
 def read_image(path: str | Path, mask: bool) -> np.ndarray:
@@ -227,11 +240,21 @@ def reconstruct_files(
     out: str | Path,
     cameras: str | Path | None = None,
     resolution: int | None = None,
-) -> tuple[Path, int, int]:
-    """The `sesdf reconstruct` command: returns the mesh path, its vertex and face counts."""
+    initial_yaws: list[float] | None = None,
+    self_calibrate: bool = True,
+    calibration: SelfCalibSettings | None = None,
+) -> tuple[Path, int, int, Path | None]:
+    """The `sesdf reconstruct` command: returns the mesh path, its vertex and face counts, and the cameras
+    file that self-calibration wrote (None when `cameras` were given or `self_calibrate` is off).
+
+    Without `cameras`, the views are uncalibrated (SeSDF Sec. 3.3): each starts at datagen's framing at its
+    `initial_yaws` guess (default: spread evenly) and `datagen.fit.selfcalib` recovers its camera from its
+    mask and the body fit; the cameras go to OUT's name + `.cameras.json`, in the renderer's records."""
     from dataclasses import replace
 
+    from datagen.fit.selfcalib import SelfCalibSettings, selfcalibrate, write_cameras
     from datagen.subjects.meshio import read_mesh_geometry
+    from datagen.subjects.record import BodyFit
 
     if len(images) != len(masks) or not images:
         raise InputError(f"give one --masks per --images (got {len(images)} images, {len(masks)} masks)")
@@ -244,10 +267,19 @@ def reconstruct_files(
         if rgb.shape[:2] != alpha.shape:
             raise InputError(f"mask size {alpha.shape[::-1]} differs from its image's {rgb.shape[1::-1]}", p)
     h, w = rgbs[0].shape[:2]
-    if cameras is None:
-        cams = default_cameras(len(rgbs), w, h, float(body_v[:, 1].max() - body_v[:, 1].min()))
-    else:
+    written = None
+    if cameras is not None:
         cams = read_cameras(cameras, len(rgbs))
+    else:
+        height = float(body_v[:, 1].max() - body_v[:, 1].min())
+        cams = default_cameras(len(rgbs), w, h, height, yaws=initial_yaws)
+        if self_calibrate:
+            body_fit = BodyFit(body_v, body_f, np.zeros((0, 3)), "mesh")
+            found = selfcalibrate(alphas, cams, body_fit, calibration or SelfCalibSettings(),
+                                  names=[str(m) for m in masks])  # fmt: skip
+            cams = found.cameras
+            written = Path(out).with_name(Path(out).stem + ".cameras.json")
+            write_cameras(written, found)
     views = prepare_views(
         [(r, m, c) for r, m, c in zip(rgbs, alphas, cams, strict=True)], cfg.model.image_size
     )
@@ -258,4 +290,4 @@ def reconstruct_files(
         raise InputError(
             "the model found no surface (occupancy never crosses the threshold) for these inputs", ckpt
         )
-    return save_mesh(out, v, f), len(v), len(f)
+    return save_mesh(out, v, f), len(v), len(f), written

@@ -2,8 +2,9 @@
 
 Given n masks of one person, an initial camera per view (e.g. from each image's own body-fit orientation)
 and the body fit (per-view ANNY fits are averaged into one shared body), jointly optimise every view's
-camera (yaw, pitch, target, half-height) and optionally the shared body's pose and shape, so each view's
-rendered silhouette matches its mask (soft IoU, Mitsuba projective gradients, coarse to fine).
+camera (yaw, pitch, target, half-height), a smooth clothing layer over the body shared by every view
+(datagen/fit/displacement.py) and optionally the shared body's pose and shape, so each view's rendered
+silhouette matches its mask (squared coverage difference, Mitsuba projective gradients, coarse to fine).
 
 The body's own global placement is held fixed: it fixes the world frame (otherwise every camera and the body
 could turn together). Cameras come back as renderer `Camera`s (orthographic, no roll, which `Camera` cannot
@@ -52,7 +53,9 @@ class SelfCalibSettings:
     # pitch_deg and target_*; fewer free values per view resist clothes pulling a camera off (measured).
     shared: tuple[str, ...] = ("log_half_height",)
     keypoint_joints: tuple[int, ...] = ()  # rows of body.joints that the keypoints give, in their order
-    keypoint_weight: float = 100.0  # per squared half-image-height of keypoint error
+    # Per squared half-image-height of keypoint error. 10, not 100: with the clothing layer the silhouettes
+    # are the better evidence, and 1.5 px keypoint noise at 100 left 1.5-1.6 degrees where 10 left 0.5-0.8.
+    keypoint_weight: float = 10.0
     pose: bool = False  # also fit the shared body's pose/shape (ANNY)
     pose_joints: tuple[str, ...] = DEFAULT_POSE_JOINTS
     shape: bool = True
@@ -66,7 +69,8 @@ class SelfCalibSettings:
     pose_prior: float = 1.0
     # The clothing layer (datagen/fit/displacement.py): a smooth offset along the body's normals, shared by
     # every view and fitted with the cameras, so clothed masks do not pull the cameras off the body.
-    clothing: bool = False
+    # On by default: masks of real people show clothes (naked body on clothed masks: 4-7 degrees off).
+    clothing: bool = True
     clothing_smoothness: float = 20.0  # lambda of (I + lambda L)
     lr_clothing: float = 0.003  # metres per step at lr_scale 1
     clothing_weight: float = 1.0  # per square metre of mean squared offset (a weak pull towards the body)

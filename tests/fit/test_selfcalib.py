@@ -84,9 +84,8 @@ def test_the_clothing_layer_explains_a_coat_and_frees_the_yaws():
         return max(abs((c.yaw_deg - cameras[0].yaw_deg) - (t.yaw_deg - truth[0].yaw_deg))
                    for c, t in zip(cameras, truth, strict=True))  # fmt: skip
 
-    naked = selfcalibrate(masks, start, body, SETTINGS)
-    dressed = selfcalibrate(masks, start, body, replace(SETTINGS, clothing=True, lr_clothing=0.006,
-                                                        clothing_smoothness=5.0))  # fmt: skip
+    naked = selfcalibrate(masks, start, body, replace(SETTINGS, clothing=False))
+    dressed = selfcalibrate(masks, start, body, replace(SETTINGS, lr_clothing=0.006, clothing_smoothness=5.0))
     assert naked.offsets is None and dressed.offsets.shape == (len(v),)
     assert relative_yaw_error(dressed.cameras) < 3.5
     assert relative_yaw_error(dressed.cameras) < relative_yaw_error(naked.cameras) / 3

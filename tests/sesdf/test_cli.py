@@ -90,3 +90,29 @@ def test_config_overlay_and_validation(tmp_path):
     f.write_text("[model]\nimage_size = 60\n")
     with pytest.raises(Exception, match="'model.image_size' must be a positive multiple"):
         load_config("tiny", f)
+
+
+def test_reconstruct_without_cameras_self_calibrates_them(tiny_shards, tmp_path):
+    from dataclasses import replace
+
+    from datagen.errors import InputError
+    from datagen.fit.align import FitLevel
+    from datagen.fit.selfcalib import SelfCalibSettings
+    from sesdf.reconstruct import read_cameras, reconstruct_files
+
+    run = tmp_path / "run"
+    r = sesdf("train", "--shards", str(tiny_shards), "--out", str(run), "--steps", "1", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    files = export_views(tiny_shards, "synth_0001", (0.0, 90.0), tmp_path / "in")
+    truth = read_cameras(files["cameras"][0], 2)
+    out = tmp_path / "pred.ply"
+    quick = replace(SelfCalibSettings(), levels=(FitLevel(32, 4, 30, 1.0), FitLevel(64, 4, 30, 0.4)), eval_spp=8)
+    try:  # guesses 13 degrees apart from the truth in relative yaw; the masks show the clothed subject
+        reconstruct_files(run, files["images"], files["masks"], files["body"][0], out, resolution=16,
+                          initial_yaws=[-6.0, 97.0], calibration=quick)  # fmt: skip
+    except InputError as e:  # an almost untrained model may find no surface; the cameras come first
+        assert "no surface" in str(e)
+    found = read_cameras(tmp_path / "pred.cameras.json", 2)
+    relative = (found[1].yaw_deg - found[0].yaw_deg) - (truth[1].yaw_deg - truth[0].yaw_deg)
+    assert abs((relative + 180.0) % 360.0 - 180.0) < 4.0, [c.yaw_deg for c in found]
+    assert (found[0].width, found[0].height) == (truth[0].width, truth[0].height)

@@ -45,7 +45,10 @@ sample_sets = {sets}
 """
 
 
-def prepare_data(out: Path, n_train: int, n_test: int, views: int, size: int, sets: int, workers: int):
+def prepare_data(
+    out: Path, n_train: int, n_test: int, views: int, size: int, sets: int, workers: int, extra_recipe: str = ""
+):
+    """Synthesise (or reuse) the subjects and bake train/test shards; `extra_recipe` is appended to the recipe."""
     from datagen.run.bake import bake
     from datagen.synth.generate import SynthOptions, synthesize_dataset
 
@@ -56,7 +59,7 @@ def prepare_data(out: Path, n_train: int, n_test: int, views: int, size: int, se
     t_synth = time.perf_counter() - t0
     splits = {"train": folders[:n_train], "test": folders[n_train:]}
     recipe = out / "recipe.toml"
-    recipe.write_text(RECIPE.format(views=views, size=size, sets=sets))
+    recipe.write_text(RECIPE.format(views=views, size=size, sets=sets) + extra_recipe)
     shards, t_bake = {}, 0.0
     for name, members in splits.items():
         split_dir = out / f"{name}_subjects"

@@ -184,13 +184,20 @@ def eval_command(
             "--subjects", help="Comma-separated subject ids (default: every subject in the shards)."
         ),
     ] = None,
+    body_fit: Annotated[
+        str | None,
+        typer.Option(
+            "--body-fit",
+            help="exact | perturbed: condition on the exact fit or on perturbed copy 0 (shards baked with [perturb]).",
+        ),
+    ] = None,
 ) -> None:
     """Reconstruct every test subject; print Chamfer / P2S (cm) and normal consistency per subject and mean."""
     from sesdf.evaluate import eval_settings, evaluate
 
     try:
         ecfg, rcfg = eval_settings(
-            ckpt, mode=mode, yaws_deg=parse_yaws(yaws), samples=samples, resolution=resolution
+            ckpt, mode=mode, yaws_deg=parse_yaws(yaws), samples=samples, resolution=resolution, body_fit=body_fit
         )
 
         def progress(r) -> None:

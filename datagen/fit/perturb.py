@@ -13,9 +13,23 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from datagen.errors import ConfigError, InputError
 from datagen.fit.body_params import AnnyPoseShape, anny_model_to_frame
 from datagen.fit.perturb_settings import PerturbSettings  # re-exported: the section lives in a light module
+from datagen.subjects.anny_body import pose_slot
 from datagen.subjects.record import BodyFit, apply_transform
+
+
+def check_perturb_joints(settings: PerturbSettings, where: str) -> None:
+    """Before a bake starts: every `perturb.joints` name must be a posable ANNY joint (ConfigError otherwise),
+    so a typo stops the run once instead of failing every subject."""
+    if not settings.enabled:
+        return
+    for name in settings.joints:
+        try:
+            pose_slot(name)
+        except InputError as e:
+            raise ConfigError(f"'perturb.joints': {e}", where) from None
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from datagen.errors import ConfigError, InputError, OutputError
+from datagen.fit.perturb import check_perturb_joints
 from datagen.recipe import Recipe, load_recipe
 from datagen.run.executor import Executor, LocalPoolExecutor
 from datagen.run.worker import SubjectStatus, SubjectTask, bake_subject
@@ -64,7 +65,9 @@ def bake(
 ) -> BakeResult:
     from datagen.subjects.load import discover
 
+    where = recipe.name if isinstance(recipe, Recipe) else str(recipe)
     recipe = recipe if isinstance(recipe, Recipe) else load_recipe(recipe)
+    check_perturb_joints(recipe.perturb, where)
     dataset = Path(dataset)
     refs = discover(dataset)
     ids = [r.id for r in refs]

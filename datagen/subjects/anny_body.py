@@ -96,7 +96,10 @@ def anny_body(params: dict[str, np.ndarray], where: str = "ANNY parameters") -> 
 
 
 def joint_index(name: str) -> int:
-    return list(anny_model().joint_names).index(name)
+    names = list(anny_model().joint_names)
+    if name not in names:
+        raise InputError(f"'{name}' is not an ANNY joint (e.g. {', '.join(names[1:6])}; all: anny_model().joint_names)")
+    return names.index(name)
 
 
 def pose_slot(name: str) -> tuple[str, int]:

@@ -140,3 +140,12 @@ def test_verify_covers_the_perturbed_members(perturbed_bake, tmp_path):
     problems = verify_shards(copy).problems
     assert any("subj_01/subject.samples_000_perturbed_01.npz is corrupt" in p for p in problems), problems
     assert not any("subj_00.tar" in p for p in problems)
+
+
+def test_an_unknown_perturb_joint_stops_the_bake_before_any_subject(two_subjects, tmp_path):
+    from datagen.errors import ConfigError
+
+    bad = recipe(tmp_path, "bad", PERTURB + 'joints = ["upperleg01.L", "elbow_typo"]\n')
+    with pytest.raises(ConfigError, match=r"bad.toml.*'perturb.joints': 'elbow_typo' is not an ANNY joint"):
+        bake(two_subjects, bad, tmp_path / "shards", workers=1)
+    assert not (tmp_path / "shards" / "manifest.json").exists()

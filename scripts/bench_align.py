@@ -102,6 +102,13 @@ KEYPOINT_JOINTS = ("root", "neck01", "head", "shoulder01.L", "shoulder01.R", "lo
                    "foot.R")  # fmt: skip
 
 
+def relative_yaw_errors(cameras, truth) -> np.ndarray:
+    """|recovered - true| yaw of views 1.. relative to view 0, degrees in [0, 180]."""
+    found = np.array([c.yaw_deg - cameras[0].yaw_deg for c in cameras[1:]])
+    true = np.array([c.yaw_deg - truth[0].yaw_deg for c in truth[1:]])
+    return np.abs((found - true + 180.0) % 360.0 - 180.0)
+
+
 def bench_selfcalib(
     subject, views: int, settings: SelfCalibSettings, resolution: int, seed: int, keypoints: bool
 ) -> dict:
@@ -133,14 +140,8 @@ def bench_selfcalib(
     result = selfcalibrate(masks, start, subject.body, settings, keypoints=kps)
     seconds = time.perf_counter() - t0
 
-    def relative(cams):
-        return np.array([(c.yaw_deg - cams[0].yaw_deg + 180.0) % 360.0 - 180.0 for c in cams[1:]])
-
-    def wrap(d):
-        return np.abs((d + 180.0) % 360.0 - 180.0)
-
-    err_before = wrap(relative(start) - relative(truth))
-    err_after = wrap(relative(result.cameras) - relative(truth))
+    err_before = relative_yaw_errors(start, truth)
+    err_after = relative_yaw_errors(result.cameras, truth)
     print(f"  {views} views{' + keypoints' if keypoints else ''} (yaws {np.round(yaws, 1).tolist()}): relative yaw error {err_before.max():.2f} -> "
           f"{err_after.max():.2f} deg (max), IoU {np.mean(result.iou_before):.3f} -> {np.mean(result.iou_after):.3f}, "
           f"{seconds:.1f} s", flush=True)  # fmt: skip

@@ -39,6 +39,7 @@ def main() -> None:
     ap.add_argument("--eval-resolution", type=int, default=48)
     ap.add_argument("--eval-samples", type=int, default=5000)
     ap.add_argument("--bake-workers", type=int, default=2)
+    ap.add_argument("--tag", default="", help="runs go to OUT/runs/TAG{exact,mixed} (keeps other schedules' runs)")
     args = ap.parse_args()
 
     from sesdf.config import load_config
@@ -54,7 +55,7 @@ def main() -> None:
     for trained_on in ("exact", "mixed"):
         cfg = load_config("light", overrides={"data": {"body_fit": trained_on},
                                               "train": {"lr_step_epochs": args.lr_step_epochs}})  # fmt: skip
-        run = args.out / "runs" / trained_on
+        run = args.out / "runs" / f"{args.tag}{trained_on}"
         if not (run / "done.json").is_file():
             r = train(shards["train"], run, cfg, epochs=args.epochs, resume=(run / "config.toml").exists(),
                       progress=False)  # fmt: skip
@@ -82,8 +83,8 @@ def main() -> None:
     lines += ["", f"load average {os.getloadavg()[0]:.1f}"]
     text = "\n".join(lines)
     print(text)
-    (args.out / "bench_perturb.md").write_text(text + "\n")
-    (args.out / "bench_perturb.json").write_text(json.dumps(results, indent=1))
+    (args.out / f"bench_perturb{args.tag}.md").write_text(text + "\n")
+    (args.out / f"bench_perturb{args.tag}.json").write_text(json.dumps(results, indent=1))
 
 
 if __name__ == "__main__":

@@ -206,10 +206,8 @@ def selfcalibrate(
         opt_clothing = Adam(n_body, uniform=True)
         fit_shape = shape_model.size > 0 and level_index >= settings.pose_from_level
         jacobian = None
-        points = shape_model.points(x_shape)
-        normals = unit_vertex_normals(points[:n_body], body.faces) if clothing else None
         for it in range(level.iterations):
-            if fit_shape and it > 0:
+            if it == 0 or fit_shape:  # the body changes only while its pose/shape is fitted
                 points = shape_model.points(x_shape)
                 normals = unit_vertex_normals(points[:n_body], body.faces) if clothing else None
             surface = points[:n_body]

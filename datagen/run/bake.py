@@ -51,6 +51,15 @@ def default_log_path(out: Path) -> Path:
     return out.parent / f"{out.name}.bake-log.jsonl"
 
 
+def bake_recipe(recipe: Recipe | str | Path) -> Recipe:
+    """The recipe a bake runs, loaded and checked before any subject starts (a perturbed joint's name needs
+    the body model, which recipe parsing does not load)."""
+    where = recipe.name if isinstance(recipe, Recipe) else str(recipe)
+    recipe = recipe if isinstance(recipe, Recipe) else load_recipe(recipe)
+    check_perturb_joints(recipe.perturb, where)
+    return recipe
+
+
 def bake(
     dataset: str | Path,
     recipe: Recipe | str | Path,
@@ -65,9 +74,7 @@ def bake(
 ) -> BakeResult:
     from datagen.subjects.load import discover
 
-    where = recipe.name if isinstance(recipe, Recipe) else str(recipe)
-    recipe = recipe if isinstance(recipe, Recipe) else load_recipe(recipe)
-    check_perturb_joints(recipe.perturb, where)
+    recipe = bake_recipe(recipe)
     dataset = Path(dataset)
     refs = discover(dataset)
     ids = [r.id for r in refs]

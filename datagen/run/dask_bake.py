@@ -11,9 +11,8 @@ import dataclasses
 from collections.abc import Callable
 from pathlib import Path
 
-from datagen.fit.perturb import check_perturb_joints
-from datagen.recipe import Recipe, load_recipe
-from datagen.run.bake import BakePlan, BakeResult, bake
+from datagen.recipe import Recipe
+from datagen.run.bake import BakePlan, BakeResult, bake, bake_recipe
 from datagen.run.dask_cluster import ClusterInfo, check_workers, open_client
 from datagen.run.dask_executor import DaskExecutor
 from datagen.run.worker import SubjectStatus, SubjectTask
@@ -41,9 +40,7 @@ def bake_on_dask(
     """Bake on the cluster at `scheduler`, or on a loopback LocalCluster of `workers` processes.
     `retries` / `recycle_after` default to the recipe's [bake] settings; `gpu` makes every task ask for
     one GPU resource (a subject per GPU)."""
-    where = recipe.name if isinstance(recipe, Recipe) else str(recipe)
-    recipe = recipe if isinstance(recipe, Recipe) else load_recipe(recipe)
-    check_perturb_joints(recipe.perturb, where)
+    recipe = bake_recipe(recipe)  # checked before a cluster starts
     retries = recipe.bake.retries if retries is None else retries
     recycle_after = recipe.bake.recycle_after if recycle_after is None else recycle_after
     resources = dict(GPU_RESOURCE) if gpu else None

@@ -5,15 +5,12 @@ from __future__ import annotations
 import numpy as np
 
 from datagen.render.views import subject_seed  # the one stable subject hash (the renderer seeds views by it)
+from datagen.sample.settings import PERTURB_STREAM  # above every sample set's stream
 
 
 def sample_rng(seed: int, subject_id: str, sample_set: int) -> np.random.Generator:
     """The generator for sample set `sample_set` of one subject: default_rng([seed, subject_seed(id), k])."""
     return np.random.default_rng([int(seed), subject_seed(subject_id), int(sample_set)])
-
-
-# Perturbed-fit generators sit at 1000 + copy, away from the sample sets' small k, in the same seed space.
-PERTURB_STREAM = 1000
 
 
 def perturb_rng(seed: int, subject_id: str, copy: int) -> np.random.Generator:

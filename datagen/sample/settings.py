@@ -4,6 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+# Perturbed-fit copy c draws from seed stream PERTURB_STREAM + c (datagen.sample.seeding), so the sample sets'
+# streams 0..sample_sets-1 must stay below it.
+PERTURB_STREAM = 1000
+
 
 @dataclass(frozen=True)
 class SampleSettings:
@@ -12,8 +16,7 @@ class SampleSettings:
     uniform_fraction: float = 1.0 / 16.0
     sigma_rel: float = 0.03  # Gaussian offset along the normal, as a fraction of the body height
     bbox_padding_rel: float = 0.05  # bounding-box padding, as a fraction of the body height
-    sample_sets: int = 1  # independent sample sets per subject, so training sees fresh points (at most 1000:
-    # perturbed fit copy c draws from stream 1000 + c, datagen.sample.seeding)
+    sample_sets: int = 1  # independent sets per subject, so training sees fresh points (<= PERTURB_STREAM)
 
     def validate(self) -> tuple[str, str] | None:
         if self.surface_points < 1:
@@ -26,6 +29,6 @@ class SampleSettings:
             return "sigma_rel", "must be in (0, 0.5)"
         if not 0.0 <= self.bbox_padding_rel < 1.0:
             return "bbox_padding_rel", "must be in [0, 1)"
-        if not 1 <= self.sample_sets <= 1000:
-            return "sample_sets", "must be in [1, 1000]"
+        if not 1 <= self.sample_sets <= PERTURB_STREAM:
+            return "sample_sets", f"must be in [1, {PERTURB_STREAM}]"
         return None

@@ -7,50 +7,83 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import typer
 
-from datagen.errors import DatagenError
+from datagen.cli_common import fail, parse_numbers, print_error, run_app, version_option
+from datagen.fit.align import AlignSettings
+from datagen.render.pipeline import BACKENDS
+from datagen.render.preview import SHEET_COLUMNS, THUMB_SIZE
+from datagen.subjects.canonical import DEFAULT_FIT_TOLERANCE_M
+from datagen.synth.generate import SynthOptions
 
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     help="Training-data engine for clothed-human 3D reconstruction.",
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # help text is plain: "[seed, i]" and "[render]" are text, not markup
 )
 
 
 @app.callback()
-def _group() -> None:
-    """Keeps `datagen COMMAND` a command group even while only one command is registered."""
+def _group(version: Annotated[bool, version_option("datagen")] = False) -> None:
+    pass
 
 
-def fail(message: str, code: int = 2) -> None:
-    typer.echo(f"error: {message}", err=True)
-    raise typer.Exit(code)
+# How every command that reads subjects is told where the body model and THUman2.0's fits are (one way in:
+# datagen.subjects.prepare.SubjectOptions; the environment variables are read where subjects are prepared).
+SmplxModelOption = Annotated[Path | None, typer.Option(
+    "--smplx-model", help="Your SMPL-X (or SMPL) model file or its folder, to evaluate fits given as parameters "
+    "(default: $DATAGEN_SMPLX_MODEL).")]
+SmplxDirOption = Annotated[Path | None, typer.Option(
+    "--smplx-dir", help="THUman2.0's SMPL-X fit folder (holding {id}/), if not inside or beside the dataset "
+    "(default: $DATAGEN_SMPLX_DIR).")]
+AllowOutsideOption = Annotated[bool, typer.Option(
+    "--allow-outside-inputs", help="Read subject files that resolve outside the dataset folder ('..', absolute "
+    "paths, symlinks), refused by default (docs/layouts.md).")]
+
+
+def subject_options(smplx_model: Path | None, smplx_dir: Path | None, **settings):
+    from datagen.subjects.prepare import SubjectOptions
+
+    return SubjectOptions.create(smplx_model, smplx_dir, **settings)
+
+
+def warn_mesh_fallbacks(statuses) -> None:
+    """One line per run, however many subjects fell back from parameters to their stored body mesh."""
+    fallen = sorted(s.subject_id for s in statuses if s.warnings)
+    if fallen:
+        shown = ", ".join(fallen[:3]) + (f" and {len(fallen) - 3} more" if len(fallen) > 3 else "")
+        typer.echo(f"warning: {len(fallen)} subjects ({shown}) have parameter fits but no model file was given: "
+                   "their body is the stored mesh, without joints (origin at the median body vertex, not the "
+                   "pelvis); pass --smplx-model PATH or set DATAGEN_SMPLX_MODEL", err=True)
 
 
 @app.command("inspect")
 def inspect_command(
     path: Annotated[Path, typer.Argument(help="One subject (folder, subject.toml, scan file) or a dataset folder.")],
-    smplx_model: Annotated[Path | None, typer.Option(
-        "--smplx-model", help="Your SMPL-X model file (or its folder), to evaluate fits given as parameters.")] = None,
-    smplx_dir: Annotated[Path | None, typer.Option(
-        "--smplx-dir", help="THUman2.0's SMPL-X fit folder (holding {id}/), if not inside or beside the dataset.")] = None,
+    smplx_model: SmplxModelOption = None,
+    smplx_dir: SmplxDirOption = None,
+    allow_outside_inputs: AllowOutsideOption = False,
     fit_tolerance: Annotated[float, typer.Option(
-        "--fit-tolerance", help="Largest median body-to-scan distance (m) before a subject is bad.")] = 0.05,
+        "--fit-tolerance", help="Largest median body-to-scan distance (m) before a subject is bad.")] = (
+        DEFAULT_FIT_TOLERANCE_M),
 ) -> None:
     """Check subjects: size, topology, height, units, up axis, body-fit distance, texture. Exit 2 if any is bad."""
     from rich.console import Console
 
     from datagen.subjects.inspect import inspect_path, report_table
 
-    rows = inspect_path(path, smplx_model=smplx_model, smplx_dir=smplx_dir, fit_tolerance=fit_tolerance)
+    options = subject_options(smplx_model, smplx_dir, fit_tolerance=fit_tolerance,
+                              allow_outside_inputs=allow_outside_inputs)
+    options.check_paths()
+    rows = inspect_path(path, options=options)
     Console(width=None if sys.stdout.isatty() else 200).print(report_table(rows))  # no wrapping into logs
     bad = [row["error"] for row in rows if row["error"]]
     for message in bad:
-        typer.echo(f"error: {message}", err=True)
+        print_error(message)
     if bad:
         raise typer.Exit(2)
 
@@ -69,7 +102,7 @@ def bake_command(
         "Replace a worker process after this many subjects (default: the recipe's bake.recycle_after)."))] = None,
     log: Annotated[Path | None, typer.Option(
         "--log", help="Run log (times, hosts); default: OUT.bake-log.jsonl beside the folder.")] = None,
-    engine: Annotated[str, typer.Option(
+    engine: Annotated[Literal["local", "dask"], typer.Option(
         "--engine", help="local (a process pool on this machine) | dask (Dask distributed, see docs/scale-out.md).")] = "local",
     scheduler: Annotated[str | None, typer.Option(
         "--scheduler", help=("--engine dask: an existing cluster's scheduler, tcp://HOST:PORT or its --scheduler-file "
@@ -78,14 +111,19 @@ def bake_command(
         "--gpu", help="--engine dask: every subject asks for one GPU resource (workers: --resources GPU=1).")] = False,
     retries: Annotated[int | None, typer.Option("--retries", min=0, help=(
         "--engine dask: reruns of a subject whose worker died (default: the recipe's bake.retries)."))] = None,
+    smplx_model: SmplxModelOption = None,
+    smplx_dir: SmplxDirOption = None,
+    allow_outside_inputs: AllowOutsideOption = False,
 ) -> None:
     """Render and sample every subject into one checksummed shard each, then write manifest.json."""
-    if engine not in ("local", "dask"):
-        fail(f"--engine must be 'local' or 'dask', got {engine!r}")
+    from rich.markup import escape
+
     if engine == "local" and (scheduler is not None or gpu or retries is not None):
         fail("--scheduler, --gpu and --retries need --engine dask")
     if scheduler is not None and workers is not None:
         fail("--workers starts a local cluster; with --scheduler the cluster's own workers bake")
+    options = subject_options(smplx_model, smplx_dir, allow_outside_inputs=allow_outside_inputs)
+    statuses = []
     if engine == "dask":
         from datagen.run.dask_bake import bake_on_dask
         from datagen.run.progress import LiveProgress
@@ -94,8 +132,10 @@ def bake_command(
             result = bake_on_dask(dataset, recipe, out, scheduler=scheduler, workers=workers or 1, gpu=gpu,
                                   retries=retries, recycle_after=max_tasks_per_child, log_path=log,
                                   on_cluster=live.cluster, on_plan=live.plan, on_submit=live.submitted,
-                                  on_retry=live.retry, on_status=live.finished)
+                                  on_retry=live.retry, on_status=lambda s: (statuses.append(s), live.finished(s)),
+                                  subject_options=options)
         typer.echo(live.tally.summary())
+        warn_mesh_fallbacks(statuses)
         _bake_outcome(result, allow_failures)
         return
     from datagen.progress_bar import progress_bar
@@ -106,16 +146,20 @@ def bake_command(
 
         def on_plan(plan) -> None:
             progress.update(bar, total=plan.total - plan.done, last=f"({plan.done} already done)")
+            if plan.damaged:
+                progress.console.print(plan.damaged_note(), markup=False, highlight=False)
 
         def on_status(status) -> None:
+            statuses.append(status)
             note = f"{status.subject_id} {status.seconds:.1f}s" if status.ok else f"{status.subject_id} FAILED"
             progress.update(bar, advance=1, last=note)
-            if status.state == "failed":
-                progress.console.print(f"[red]failed[/red] {status.subject_id}: {status.error}", markup=True,
-                                       highlight=False)
+            if status.state == "failed":  # escaped: an error may quote a TOML table, e.g. "[body]"
+                progress.console.print(f"[red]failed[/red] {escape(f'{status.subject_id}: {status.error}')}",
+                                       markup=True, highlight=False)
 
         result = bake(dataset, recipe, out, workers=workers or 1, max_tasks_per_child=max_tasks_per_child,
-                      log_path=log, on_plan=on_plan, on_status=on_status)
+                      log_path=log, on_plan=on_plan, on_status=on_status, subject_options=options)
+    warn_mesh_fallbacks(statuses)
     _bake_outcome(result, allow_failures)
 
 
@@ -136,7 +180,7 @@ def verify_command(
 
     report = verify_shards(shards)
     for problem in report.problems:
-        typer.echo(f"error: {problem}", err=True)
+        print_error(problem)
     typer.echo(f"{report.shards} shards, {report.members} members, {report.records} records, "
                f"{report.bytes / 1e6:.1f} MB: {'OK' if report.ok else f'{len(report.problems)} problems'}")
     if not report.ok:
@@ -147,52 +191,57 @@ def verify_command(
 def render_command(
     path: Annotated[Path, typer.Argument(help="One subject (folder, subject.toml, scan file) or a dataset folder.")],
     recipe: Annotated[Path, typer.Option("--recipe", help="Recipe TOML, e.g. render_configs/preview.toml.")],
-    out: Annotated[Path, typer.Option("--out", help="Folder to write OUT/{subject id}/view_NNN.* into.")],
-    backend: Annotated[str | None, typer.Option(
+    out: Annotated[Path, typer.Option("--out", help="Folder to write OUT/{subject id}/view_NNNN.* into.")],
+    backend: Annotated[Literal[BACKENDS] | None, typer.Option(
         "--backend", help="mitsuba | pyrender (default: the recipe's [render] backend).")] = None,
     views: Annotated[str | None, typer.Option(
         "--views", help="Comma-separated view indices, e.g. 0,90,180 (with 360 views index k is yaw k degrees).")] = None,
+    smplx_model: SmplxModelOption = None,
+    smplx_dir: SmplxDirOption = None,
+    allow_outside_inputs: AllowOutsideOption = False,
+    workers: Annotated[int, typer.Option("--workers", min=1, help=(
+        "Worker processes, one subject each, as for bake."))] = 1,
 ) -> None:
     """Render every view of every subject to loose files (PNG, OpenEXR, JSON); exit 1 if any subject failed."""
+    from rich.markup import escape
+
     from datagen.progress_bar import progress_bar
     from datagen.recipe import load_recipe
     from datagen.render.batch import count_views, render_path
+    from datagen.shards.atomic import check_output_folder
     from datagen.subjects.load import discover
 
+    check_output_folder(out)
     parsed = load_recipe(recipe)
-    if backend is not None and backend not in ("mitsuba", "pyrender"):
-        fail(f"--backend must be 'mitsuba' or 'pyrender', got {backend!r}")
-    picked = None
-    if views is not None:
-        try:
-            picked = [int(v) for v in views.split(",") if v.strip()]
-        except ValueError:
-            fail(f"--views must be comma-separated view indices, got {views!r}")
-    total = len(discover(path)) * count_views(parsed, picked)
+    picked = None if views is None else list(parse_numbers(views, "--views", int))
+    per_subject = count_views(parsed, picked)
+    total = len(discover(path)) * per_subject
     failed = []
     with progress_bar("{task.fields[rate]} views/s") as progress:
         bar = progress.add_task("rendering", total=total, rate="-")
 
-        def on_view(subject_id: str, done: int) -> None:
-            task = progress.tasks[bar]
-            progress.update(bar, advance=1, description=subject_id,
-                            rate=f"{task.speed:.1f}" if task.speed else "-")
-
         def on_subject(s) -> None:
-            if s.skipped:
-                progress.update(bar, advance=s.views)
+            task = progress.tasks[bar]
+            progress.update(bar, advance=per_subject, description=s.subject_id,
+                            rate=f"{task.speed:.1f}" if task.speed else "-")
+            if s.state == "skipped":
                 progress.console.print(f"{s.subject_id}: already rendered ({s.views} views), skipped", highlight=False)
             elif s.ok:
+                repaired = s.details.get("repaired_pixels", 0)
+                rate = s.views / s.seconds if s.seconds > 0 else 0.0
                 progress.console.print(
-                    f"{s.subject_id}: {s.views} views in {s.seconds:.1f} s ({s.views_per_second:.2f} views/s), "
-                    f"{s.bytes / 1e6:.1f} MB, {s.backend}"
-                    + (f", {s.repaired_pixels} NaN pixels zeroed" if s.repaired_pixels else ""), highlight=False)
+                    f"{s.subject_id}: {s.views} views in {s.seconds:.1f} s ({rate:.2f} views/s), "
+                    f"{s.bytes / 1e6:.1f} MB, {s.details.get('backend', '')}"
+                    + (f", {repaired} NaN pixels zeroed" if repaired else ""), highlight=False)
             else:
                 failed.append(s)
-                progress.console.print(f"[red]failed[/red] {s.subject_id}: {s.error}", markup=True, highlight=False)
+                progress.console.print(f"[red]failed[/red] {escape(f'{s.subject_id}: {s.error}')}", markup=True,
+                                       highlight=False)  # escaped: an error may quote a TOML table, e.g. "[body]"
 
-        summaries = render_path(path, parsed, out, backend=backend, views=picked, on_view=on_view,
-                                on_subject=on_subject)
+        options = subject_options(smplx_model, smplx_dir, allow_outside_inputs=allow_outside_inputs)
+        summaries = render_path(path, parsed, out, backend=backend, views=picked, on_subject=on_subject,
+                                subject_options=options, workers=workers)
+    warn_mesh_fallbacks(summaries)
     typer.echo(f"{sum(s.ok for s in summaries)} of {len(summaries)} subjects rendered -> {out}")
     if failed:
         fail(f"{len(failed)} of {len(summaries)} subjects failed", code=1)
@@ -202,8 +251,9 @@ def render_command(
 def preview_command(
     path: Annotated[Path, typer.Argument(help="A `datagen render` output folder (or one subject's folder in it).")],
     out: Annotated[Path, typer.Option("--out", help="Contact sheet PNG to write.")],
-    columns: Annotated[int, typer.Option("--columns", min=1, help="Views per subject (evenly spaced).")] = 8,
-    size: Annotated[int, typer.Option("--size", min=16, help="Thumbnail size in pixels.")] = 160,
+    columns: Annotated[int, typer.Option("--columns", min=1, help="Views per subject (evenly spaced).")] = (
+        SHEET_COLUMNS),
+    size: Annotated[int, typer.Option("--size", min=16, help="Thumbnail size in pixels.")] = THUMB_SIZE,
 ) -> None:
     """Write a contact sheet: a grid of rendered views with the masks outlined."""
     from datagen.render.preview import contact_sheet
@@ -218,17 +268,22 @@ def synth_command(
     count: Annotated[int, typer.Option("--count", min=1, help="Number of subjects.")] = 4,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Base seed; subject i uses the generator [seed, i].")] = 0,
     defects: Annotated[str, typer.Option(
-        "--defects", help="Scan defects to add: comma-separated holes,fragments,non_manifold, or 'all' / 'none'.")] = "none",
+        "--defects", help="Traits of real scans to add, comma-separated: holes, fragments, non_manifold, seams "
+        "(vertices split at texture seams), normals (vn in the OBJ), self_intersecting (limbs pass into the torso), "
+        "units_cm / units_mm (files in cm / mm, declared), units_undeclared; deliberately wrong, for negative tests: "
+        "wrong_units (mm declared as m), wrong_up (z-up declared as y). 'all' = every realistic one "
+        "(holes..self_intersecting + units_cm: loads and bakes); 'none'.")] = "none",
     holes: Annotated[bool, typer.Option("--holes", help="Delete patches of faces (same as --defects holes).")] = False,
     fragments: Annotated[bool, typer.Option("--fragments", help="Add small floating fragments.")] = False,
     non_manifold: Annotated[bool, typer.Option("--non-manifold", help="Add edges shared by three faces.")] = False,
-    texture_size: Annotated[int, typer.Option("--texture-size", help="Texture atlas side in texels.")] = 1024,
+    texture_size: Annotated[int, typer.Option("--texture-size", help="Texture atlas side in texels.")] = (
+        SynthOptions.texture_size),
     edge_length: Annotated[float, typer.Option(
-        "--edge-length", help="Longest body-shell edge in metres (smaller: denser scan).")] = 0.011,
+        "--edge-length", help="Longest body-shell edge in metres (smaller: denser scan).")] = SynthOptions.edge_length,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Regenerate subjects already in OUT.")] = False,
 ) -> None:
     """Synthesise clothed ANNY people with exact body fits, in the generic subject layout."""
-    from datagen.synth.generate import SynthOptions, parse_defects, synthesize_dataset
+    from datagen.synth.generate import parse_defects, synthesize_dataset
 
     chosen = parse_defects(defects) | {n for n, on in
                                        (("holes", holes), ("fragments", fragments), ("non_manifold", non_manifold)) if on}
@@ -246,36 +301,48 @@ def synth_command(
 def align_command(
     dataset: Annotated[Path, typer.Argument(help="Dataset folder (generic or THUman2.0 layout), or one subject.")],
     out: Annotated[Path, typer.Option("--out", help="Folder for the aligned fits (OUT/{id}/body_aligned.*).")],
-    pose: Annotated[bool, typer.Option("--pose/--no-pose", help="Also fit pose and shape (ANNY fits).")] = False,
+    pose: Annotated[bool, typer.Option("--pose/--no-pose", help=(
+        "Also fit pose and shape (ANNY parameter fits only; other fits are aligned rigidly, and say so)."))] = False,
     quick: Annotated[bool, typer.Option("--quick", help="Fewer views, lower resolution: a quick look.")] = False,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the renderer's sample patterns.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the renderer's sample patterns.")] = AlignSettings.seed,
+    smplx_model: SmplxModelOption = None,
+    smplx_dir: SmplxDirOption = None,
+    allow_outside_inputs: AllowOutsideOption = False,
+    workers: Annotated[int, typer.Option("--workers", min=1, help=(
+        "Worker processes, one subject each, as for bake."))] = 1,
 ) -> None:
-    """Align each body fit to its scan (Mitsuba silhouettes + 3D term); refuse fits that get worse. Exit 1 on failures."""
+    """Align each body fit to its scan (Mitsuba silhouettes + 3D term); refuse fits that get worse.
+
+    Exit codes: 0 every fit aligned, 1 a subject failed, 3 none failed but a fit was refused, 2 bad arguments.
+    """
     from dataclasses import replace
 
-    from datagen.fit.align import AlignSettings, quick_settings
-    from datagen.fit.align_dataset import align_dataset
+    from datagen.fit.align import quick_settings
+    from datagen.fit.align_dataset import RESULTS, align_dataset, exit_code, outcome, summary_entry
+    from datagen.shards.atomic import check_output_folder
 
+    check_output_folder(out)
     settings = replace(quick_settings() if quick else AlignSettings(), pose=pose, seed=seed)
 
-    def report(s) -> None:
-        figures = (f"IoU {s.before_iou:.3f} -> {s.after_iou:.3f}, body-to-scan {s.before_distance_cm:.2f} -> "
-                   f"{s.after_distance_cm:.2f} cm, {s.seconds:.1f} s" if s.before_iou is not None else "")
-        typer.echo(f"{s.id}: {s.status}" + (f" ({figures})" if figures else "") + (f": {s.message}" if s.message else ""))
+    def report(status) -> None:
+        s = summary_entry(status)
+        figures = (f"IoU {s['before_iou']:.3f} -> {s['after_iou']:.3f}, body-to-scan {s['before_distance_cm']:.2f} "
+                   f"-> {s['after_distance_cm']:.2f} cm, {s['seconds']:.1f} s" if s["before_iou"] is not None else "")
+        typer.echo(f"{s['id']}: {s['status']}" + (f" ({figures})" if figures else "")
+                   + (f": {s['message']}" if s["message"] else ""))
 
-    statuses = align_dataset(dataset, out, settings, progress=report)
-    counts = {k: sum(s.status == k for s in statuses) for k in ("aligned", "refused", "failed", "skipped")}
+    statuses = align_dataset(dataset, out, settings, progress=report, workers=workers,
+                             subject_options=subject_options(smplx_model, smplx_dir,
+                                                             allow_outside_inputs=allow_outside_inputs))
+    warn_mesh_fallbacks(statuses)
+    counts = {k: sum(outcome(s) == k for s in statuses) for k in RESULTS}
     typer.echo(", ".join(f"{v} {k}" for k, v in counts.items()) + f"; summary in {out / 'alignment.json'}")
-    if counts["failed"]:
-        raise typer.Exit(1)
+    if exit_code(statuses):
+        raise typer.Exit(exit_code(statuses))
 
 
 def main() -> None:
-    try:
-        app()
-    except DatagenError as e:  # raised outside a command body (e.g. while parsing a recipe)
-        typer.echo(f"error: {e}", err=True)
-        sys.exit(2)
+    run_app(app)
 
 
 if __name__ == "__main__":

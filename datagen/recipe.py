@@ -2,7 +2,9 @@
 
 Each `[section]` of the TOML maps to a frozen dataclass owned by the module that uses it
 (render settings live with the renderer, sample settings with the sampler). Unknown keys, wrong types
-and out-of-range values are ConfigError naming the file and the key. The resolved recipe (every field,
+and out-of-range values are ConfigError naming the file and the key. Every numeric field has a range in
+its class's `BOUNDS` (checked here, so a typo such as `views = 1000000000` stops before any work), and
+`validate()` checks what ranges cannot say (low <= high, choices, totals). The resolved recipe (every field,
 defaults included) is saved beside every output and hashed, so two outputs can be compared by recipe.
 """
 
@@ -11,11 +13,13 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import tomllib
 import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import tomli_w
 
@@ -37,6 +41,19 @@ class Recipe:
         default_factory=PerturbSettings
     )  # noisy body-fit copies (off by default)
     bake: BakeSettings = field(default_factory=BakeSettings)  # how the bake runs (retries, recycling)
+
+    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {"seed": (0, 2**32 - 1)}
+    MAX_PIXELS = 2**31  # rendered pixels per subject (views x albedo variants x width x height)
+
+    def validate(self) -> tuple[str, str] | None:
+        render = self.render
+        pixels = render.views * self.variation.albedo_variants * render.width * render.height
+        if pixels > self.MAX_PIXELS:
+            return "render.views", (
+                f"x variation.albedo_variants x render.width x render.height is {pixels:,} pixels per subject; "
+                f"at most {self.MAX_PIXELS:,}"
+            )
+        return None
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -82,6 +99,7 @@ def parse_dataclass(cls, table: dict, where: str, prefix: str):
         obj = cls(**values)
     except (ValueError, TypeError) as e:
         raise ConfigError(str(e), where) from None
+    _check_bounds(obj, where, prefix)
     check = getattr(obj, "validate", None)
     if check is not None:
         problem = check()
@@ -89,6 +107,16 @@ def parse_dataclass(cls, table: dict, where: str, prefix: str):
             key, message = problem
             raise ConfigError(f"'{prefix}{key}' {message}", where)
     return obj
+
+
+def _check_bounds(obj, where: str, prefix: str) -> None:
+    """Every value (each item of a tuple) of a field in the class's BOUNDS within [low, high]."""
+    for name, (low, high) in getattr(type(obj), "BOUNDS", {}).items():
+        value = getattr(obj, name)
+        if not all(low <= v <= high for v in (value if isinstance(value, tuple) else (value,))):
+            each = "each item of " if isinstance(value, tuple) else ""
+            shown = list(value) if isinstance(value, tuple) else value
+            raise ConfigError(f"{each}'{prefix}{name}' must be between {low} and {high}, got {shown}", where)
 
 
 def _coerce(hint, value, where: str, key: str):
@@ -113,6 +141,8 @@ def _coerce(hint, value, where: str, key: str):
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"'{key}' must be a number, got {value!r}", where)
+        if not math.isfinite(value):
+            raise ConfigError(f"'{key}' must be a finite number, got {value!r}", where)
         return float(value)
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):

@@ -3,6 +3,7 @@
 
     HF_HUB_OFFLINE=1 .venv/bin/python scripts/bench_bake.py            # paper settings: 360 views, 512x512
     HF_HUB_OFFLINE=1 .venv/bin/python scripts/bench_bake.py --quick    # 36 views, for a quick look
+    HF_HUB_OFFLINE=1 .venv/bin/python scripts/bench_bake.py --queries  # part 1 only (labels + body features)
 
 1. labels (winding numbers) + body features (signed distance, normal, closest point) on a ~300k-face scan
    and the ANNY body (27k faces): seconds for the paper's 10,000 points per subject, and points/s;
@@ -265,6 +266,7 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--quick", action="store_true", help="36 views instead of 360")
+    parser.add_argument("--queries", action="store_true", help="part 1 only: labels + body features")
     parser.add_argument("--recipe", type=Path, default=None, help="recipe to bake (default: paper settings)")
     args = parser.parse_args()
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -279,6 +281,8 @@ def main() -> None:
     try:
         dataset = make_dataset(work / "dataset")
         bench_queries(load_canonical(dataset))
+        if args.queries:
+            return
         shards = bench_bake(dataset, recipe, work)
         views = bench_io(shards, work)
         bench_size(shards, views, work)

@@ -7,9 +7,14 @@
 1. views/s and peak memory (RSS of a fresh process per case) at 512x512 for a ~300k-face and a ~30k-face
    clothed scan, AOVs only (mask + albedo + normal + depth) and shaded RGB at the recipe's spp on top,
    Mitsuba and pyrender (OSMesa) in the same run; the first view (JIT) is reported apart;
-2. a full subject at render_configs/thuman360.toml (360 views, 512x512, spp 4, AOVs), rendered, encoded and
+2. a full subject at render_configs/thuman360.toml (360 views, 512x512, its spp, AOVs), rendered, encoded and
    written as `datagen render` does; --quick renders 18 of the 360 views and projects the rest at the steady rate;
-3. memory across many subjects in one process (RSS after each), the known Mitsuba growth question.
+3. memory across many subjects in one process (RSS after each), the known Mitsuba growth question;
+4. shaded-RGB noise (thuman360's default recipe, 512x512, 2 views): in-mask relative RMS error of the 8-bit sRGB
+   against a 1,024-spp `direct` reference, old method (`direct`, spp 4; and 16) and new (the recipe's `baked_sky`),
+   with per-view times old/new measured in the same process, on the jacketed ~300k-face synthetic subject
+   without and with `--defects`; writes docs/images/shading_noise_before_after.png (`--noise-only` runs just
+   this section; `--ref-spp` sets the reference's spp: 1024, or 256 with --quick).
 Subjects come from the synthetic generator (datagen.synth) when it is there, else from the test fixtures.
 The machine may be shared: the load average is printed before and after.
 """
@@ -26,6 +31,8 @@ import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -167,13 +174,127 @@ def memory_growth(dataset: Path, rounds: int, views: int) -> list[float]:
     return rss
 
 
+# --- shaded-RGB noise: old vs new shading against a high-spp reference ------------------------------------
+NOISE_VIEWS = (0, 60)  # front (the jacket's lapels and collar) and a three-quarter view
+CROP = 96  # px of the 512x512 view shown in the before/after figure, enlarged 3x
+
+
+def rel_rms(image, reference, mask) -> float:
+    """||image - reference|| / ||reference|| over the 8-bit sRGB values of the pixels inside the mask."""
+    x, ref = image[mask].astype(np.float64), reference[mask].astype(np.float64)
+    return float(np.sqrt(((x - ref) ** 2).sum() / (ref**2).sum()))
+
+
+def noise_case(subject_path: str, ref_spp: int, crops: str) -> dict:
+    """One subject: reference, old and new renders of NOISE_VIEWS; errors; per-view times in one process."""
+    from datagen.recipe import load_recipe
+    from datagen.render.pipeline import make_renderer
+    from datagen.render.views import plan_views
+
+    recipe = load_recipe(ROOT / "render_configs" / "thuman360.toml")
+    subject = load(Path(subject_path))
+    specs = [plan_views(subject, recipe)[k] for k in NOISE_VIEWS]
+    # Before: `direct` at spp 4 (the recipe until this change); after: the recipe as it is now. baked_sky at
+    # spp 4 shows what the baked sky alone removes, `direct` at 16 what 4x the samples alone do.
+    methods = {"old": ("direct", 4), "old16": ("direct", 16), "new4": ("baked_sky", 4),
+               "new": (recipe.render.integrator, recipe.render.spp)}
+
+    def renderer(integrator: str, spp: int):
+        return make_renderer(subject, replace(recipe, render=replace(recipe.render, integrator=integrator, spp=spp)))
+
+    t = time.perf_counter()
+    ref_renderer = renderer("direct", ref_spp)
+    reference = [ref_renderer.render(spec) for spec in specs]
+    ref_renderer.close()
+    ref_s = (time.perf_counter() - t) / len(specs)
+    out = {"faces": len(subject.scan.faces), "ref_spp": ref_spp, "ref_s_per_view": ref_s,
+           "methods": {k: f"{v[0]} spp {v[1]}" for k, v in methods.items()}}
+    renderers = {}
+    for name, (integrator, spp) in methods.items():
+        t = time.perf_counter()
+        renderers[name] = renderer(integrator, spp)
+        out[f"{name}_build_s"] = time.perf_counter() - t
+        out[f"{name}_bake_s"] = getattr(renderers[name], "sky_bake_seconds", 0.0)
+        renderers[name].render(specs[0])  # the JIT-paying first view, not timed
+    times = {name: [] for name in methods}
+    cpu = {name: 0.0 for name in methods}
+    images = {name: [] for name in methods}
+    for rounds in range(3):  # alternate the methods, so a change in the machine's load hits both alike
+        for name in methods:
+            c = time.process_time()
+            for spec in specs:
+                t = time.perf_counter()
+                view = renderers[name].render(spec)
+                times[name].append(time.perf_counter() - t)
+                if rounds == 0:
+                    images[name].append(view.rgb)
+            cpu[name] += time.process_time() - c
+    for name in methods:
+        renderers[name].close()
+        out[f"{name}_s_per_view"] = float(np.median(times[name]))
+        out[f"{name}_cpu_per_view"] = cpu[name] / len(times[name])
+        out[f"{name}_rel_rms"] = [rel_rms(img, ref.rgb, ref.mask) for img, ref in zip(images[name], reference,
+                                                                                        strict=True)]
+    np.savez_compressed(crops, reference=np.stack([r.rgb for r in reference]), ref_spp=ref_spp,
+                        new_method=out["methods"]["new"],
+                        mask=np.stack([r.mask for r in reference]), old=np.stack(images["old"]),
+                        new=np.stack(images["new"]))
+    return out
+
+
+def worst_window(error: np.ndarray, mask: np.ndarray, size: int) -> tuple[int, int]:
+    """Top-left corner of the size x size window (inside the subject) where `error` is largest on average."""
+    from scipy import ndimage
+
+    mean_err = ndimage.uniform_filter(np.where(mask, error, 0.0), size, mode="constant")
+    inside = ndimage.uniform_filter(mask.astype(np.float64), size, mode="constant") > 0.9
+    cy, cx = np.unravel_index(np.argmax(np.where(inside, mean_err, -1.0)), error.shape)
+    h, w = error.shape
+    return int(np.clip(cy - size // 2, 0, h - size)), int(np.clip(cx - size // 2, 0, w - size))
+
+
+def before_after_figure(crops: str, out: Path) -> tuple[int, int]:
+    """old | new | reference crops of the first noise view where the old method's error is largest."""
+    from PIL import Image, ImageDraw
+
+    data = np.load(crops)
+    ref, mask, old, new = data["reference"][0], data["mask"][0], data["old"][0], data["new"][0]
+    error = np.abs(old.astype(np.float64) - ref).mean(axis=-1)
+    y, x = worst_window(error, mask, CROP)
+    panels = [img[y : y + CROP, x : x + CROP] for img in (old, new, ref)]
+    gap = np.full((CROP, 2, 3), 255, np.uint8)
+    strip = np.concatenate([panels[0], gap, panels[1], gap, panels[2]], axis=1)
+    big = Image.fromarray(np.kron(strip, np.ones((3, 3, 1), np.uint8)))
+    canvas = Image.new("RGB", (big.width, big.height + 16), "white")
+    canvas.paste(big, (0, 16))
+    draw = ImageDraw.Draw(canvas)
+    labels = ("before: direct, spp 4", f"after: {data['new_method']}", f"reference: direct, spp {int(data['ref_spp'])}")
+    for k, label in enumerate(labels):
+        draw.text((k * (CROP + 2) * 3 + 4, 2), label, fill="black")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    canvas.save(out)
+    return y, x
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="about a minute: fewer views and subjects")
+    parser.add_argument("--noise-only", action="store_true", help="only section 4 (shaded-RGB noise)")
+    parser.add_argument("--ref-spp", type=int, help="spp of the noise section's reference (1024; --quick: 256)")
     parser.add_argument("--case", help=argparse.SUPPRESS)
+    parser.add_argument("--noise-case", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.case:
         print(json.dumps(case(*json.loads(args.case))))
+        return
+    if args.noise_case:
+        print(json.dumps(noise_case(*json.loads(args.noise_case))))
+        return
+    ref_spp = args.ref_spp or (256 if args.quick else 1024)
+    if args.noise_only:
+        print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (shared machine: other jobs may run)")
+        noise_section(ref_spp)
+        print(f"\nload average {os.getloadavg()[0]:.2f}")
         return
     views = 6 if args.quick else 36
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (shared machine: other jobs may run)")
@@ -206,7 +327,44 @@ def main() -> None:
         print(f"\n3. RSS in one process over {rounds} subjects (preview recipe, 4 views each), MB: "
               + " ".join(f"{x:.0f}" for x in rss))
         print(f"   growth after the second subject: {per:+.1f} MB per subject")
+    noise_section(ref_spp)
     print(f"\nload average {os.getloadavg()[0]:.2f}")
+
+
+def noise_section(ref_spp: int) -> None:
+    from datagen.synth.defects import DEFECTS
+    from datagen.synth.generate import SynthOptions, synthesize_dataset
+
+    print(f"\n4. shaded-RGB noise, thuman360 recipe at 512x512, views {NOISE_VIEWS}: in-mask relative RMS of the 8-bit "
+          f"sRGB against `direct` at spp {ref_spp}; s/view = median wall time of a whole view (AOVs + RGB), "
+          "methods alternated in one process")
+    print(f"   {'subject':>28} {'method':>18} {'rel. RMS (2 views)':>19} {'s/view':>7} {'CPU s/view':>10} "
+          f"{'sky bake':>8}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, defects in (("~300k, jacket", ()), ("~300k, jacket, --defects", DEFECTS)):
+            options = SynthOptions(edge_length=0.006, texture_size=2048, defects=defects)
+            (path,) = synthesize_dataset(Path(tmp) / f"noise{len(defects)}", 1, 0, options)
+            crops = str(Path(tmp) / f"crops{len(defects)}.npz")
+            cmd = [sys.executable, __file__, "--noise-case", json.dumps([str(path), ref_spp, crops])]
+            done = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+            if done.returncode != 0:
+                raise SystemExit(f"noise case {label} failed:\n{done.stderr}")
+            r = json.loads(done.stdout.strip().splitlines()[-1])
+            subject = f"{label} ({r['faces']:,} f)"
+            for name, method in r["methods"].items():
+                errs = " ".join(f"{e:.2%}" for e in r[name + "_rel_rms"])
+                bake = f"{r[name + '_bake_s']:.2f} s" if r[name + "_bake_s"] else ""
+                print(f"   {subject:>28} {method:>18} {errs:>19} {r[name + '_s_per_view']:7.3f} "
+                      f"{r[name + '_cpu_per_view']:10.3f} {bake:>8}", flush=True)
+            wall = r["new_s_per_view"] / r["old_s_per_view"]
+            cpu = r["new_cpu_per_view"] / r["old_cpu_per_view"]
+            amortised = (r["new_s_per_view"] + r["new_bake_s"] / 360) / r["old_s_per_view"]
+            print(f"   {'':>28} new/old per view: wall {wall:.2f}x, CPU {cpu:.2f}x (wall with the sky bake spread over "
+                  f"360 views {amortised:.2f}x); reference {r['ref_s_per_view']:.1f} s/view")
+            if not defects:
+                y, x = before_after_figure(crops, ROOT / "docs" / "images" / "shading_noise_before_after.png")
+                print(f"   wrote docs/images/shading_noise_before_after.png (view {NOISE_VIEWS[0]}, {CROP}x{CROP} px "
+                      f"at row {y}, column {x}: the old method's largest error)")
 
 
 if __name__ == "__main__":

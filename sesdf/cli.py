@@ -5,47 +5,40 @@ User mistakes (DatagenError: bad paths, bad configs, NaN losses) become one line
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import typer
 
-from datagen.errors import ConfigError, DatagenError
+from datagen.cli_common import fail, parse_numbers, run_app, version_option
+from datagen.errors import DatagenError
+from datagen.shards.atomic import check_output_folder
+from sesdf.config import DEFAULT_PRESET, EVAL_BODY_FITS, EVAL_MODES, PRESETS
 
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     help="SeSDF (CVPR 2023): train on datagen shards, reconstruct meshes, evaluate them.",
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # help text is plain: "[perturb]" is a TOML table, not markup
 )
 
 Ckpt = Annotated[
     Path, typer.Option("--ckpt", help="Checkpoint file, or a run folder (its latest checkpoint).")
 ]
-Preset = Annotated[str, typer.Option("--preset", help="tiny (CPU tests) | light (CPU demo) | paper (GPU).")]
+Preset = Annotated[
+    Literal[PRESETS], typer.Option("--preset", help="tiny (CPU tests) | light (CPU demo) | paper (GPU).")
+]
 ConfigFile = Annotated[Path | None, typer.Option("--config", help="TOML file overlaid on the preset.")]
 
 
-def fail(message: str, code: int = 2) -> None:
-    typer.echo(f"error: {message}", err=True)
-    raise typer.Exit(code)
-
-
-def parse_yaws(text: str | None) -> tuple[float, ...] | None:
-    if text is None:
-        return None
-    try:
-        yaws = tuple(float(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        raise ConfigError(f"--yaws must be comma-separated degrees, got {text!r}") from None
-    if not yaws:
-        raise ConfigError("--yaws lists no yaw")
-    return yaws
+@app.callback()
+def _group(version: Annotated[bool, version_option("sesdf")] = False) -> None:
+    pass
 
 
 @app.command("params")
-def params_command(preset: Preset = "tiny", config: ConfigFile = None) -> None:
+def params_command(preset: Preset = DEFAULT_PRESET, config: ConfigFile = None) -> None:
     """Print the model's parameter count, part by part."""
     from sesdf.config import load_config
     from sesdf.model import SeSDFNet, count_parameters
@@ -63,7 +56,7 @@ def params_command(preset: Preset = "tiny", config: ConfigFile = None) -> None:
 def train_command(
     shards: Annotated[Path, typer.Option("--shards", help="Shard folder (with manifest.json).")],
     out: Annotated[Path, typer.Option("--out", help="Run folder: config.toml, metrics.csv, checkpoints.")],
-    preset: Preset = "tiny",
+    preset: Preset = DEFAULT_PRESET,
     config: ConfigFile = None,
     steps: Annotated[
         int | None, typer.Option("--steps", min=1, help="Train until this many steps in all.")
@@ -87,8 +80,9 @@ def train_command(
     from sesdf.train import train
 
     try:
+        check_output_folder(out)
         # Resuming uses the run's own saved config unless the user names one explicitly.
-        named = config is not None or preset != "tiny" or not resume or holdout is not None
+        named = config is not None or preset != DEFAULT_PRESET or not resume or holdout is not None
         held = {"data": {"holdout": [h for h in holdout.split(",") if h]}} if holdout else None
         cfg = load_config(preset, config, overrides=held) if named else None
         if cfg is not None:
@@ -142,13 +136,8 @@ def reconstruct_command(
     """Reconstruct a clothed mesh from images, masks and a body fit (grid occupancy + marching cubes)."""
     from sesdf.reconstruct import reconstruct_files
 
-    yaws = None
-    if initial_yaws is not None:
-        try:
-            yaws = [float(y) for y in initial_yaws.split(",") if y.strip()]
-        except ValueError:
-            fail(f"--initial-yaws must be comma-separated numbers, got {initial_yaws!r}")
     try:
+        yaws = None if initial_yaws is None else list(parse_numbers(initial_yaws, "--initial-yaws"))
         path, nv, nf, cams = reconstruct_files(
             ckpt, images, masks, body, out, cameras, resolution, yaws, self_calibrate
         )
@@ -167,16 +156,25 @@ def eval_command(
         Path | None, typer.Option("--out", help="Folder for eval.md, eval.csv (and meshes).")
     ] = None,
     mode: Annotated[
-        str | None,
-        typer.Option("--mode", help="single: each view alone, averaged | fused: all views at once."),
+        Literal[EVAL_MODES] | None,
+        typer.Option(
+            "--mode",
+            help="single: each view alone, averaged; fused: all views at once (default: the "
+            "checkpoint's eval config).",
+        ),
     ] = None,
     yaws: Annotated[
-        str | None, typer.Option("--yaws", help="Comma-separated yaws (default 0,45,...,315).")
+        str | None,
+        typer.Option("--yaws", help="Comma-separated yaws (default: the checkpoint's eval config)."),
     ] = None,
     resolution: Annotated[
-        int | None, typer.Option("--resolution", help="Grid cells along the longest side.")
+        int | None,
+        typer.Option("--resolution", help="Grid cells along the longest side (default: the checkpoint's)."),
     ] = None,
-    samples: Annotated[int | None, typer.Option("--samples", help="Surface samples per mesh.")] = None,
+    samples: Annotated[
+        int | None,
+        typer.Option("--samples", help="Surface samples per mesh (default: the checkpoint's eval config)."),
+    ] = None,
     meshes: Annotated[bool, typer.Option("--meshes", help="Also write the meshes to OUT/meshes.")] = False,
     subjects: Annotated[
         str | None,
@@ -185,10 +183,10 @@ def eval_command(
         ),
     ] = None,
     body_fit: Annotated[
-        str | None,
+        Literal[EVAL_BODY_FITS] | None,
         typer.Option(
             "--body-fit",
-            help="exact | perturbed: condition on the exact fit or on perturbed copy 0 (shards baked with [perturb]).",
+            help="exact: condition on the exact fit; perturbed: on perturbed copy 0 (shards baked with [perturb]).",
         ),
     ] = None,
 ) -> None:
@@ -197,13 +195,20 @@ def eval_command(
 
     try:
         ecfg, rcfg = eval_settings(
-            ckpt, mode=mode, yaws_deg=parse_yaws(yaws), samples=samples, resolution=resolution, body_fit=body_fit
+            ckpt,
+            mode=mode,
+            yaws_deg=None if yaws is None else parse_numbers(yaws, "--yaws"),
+            samples=samples,
+            resolution=resolution,
+            body_fit=body_fit,
         )
 
         def progress(r) -> None:
             typer.echo(f"  {r.subject}: Chamfer {r.chamfer_cm:.3f} cm, P2S {r.p2s_cm:.3f} cm", err=True)
 
         ids = [x for x in subjects.split(",") if x] if subjects else None
+        if out is not None:
+            check_output_folder(out)
         report = evaluate(
             ckpt, shards, out, ecfg, rcfg, subjects=ids, save_meshes=meshes, on_subject=progress
         )
@@ -227,7 +232,8 @@ def export_command(
     from sesdf.export import export_views
 
     try:
-        files = export_views(shards, subject, parse_yaws(yaws), out)
+        check_output_folder(out)
+        files = export_views(shards, subject, parse_numbers(yaws, "--yaws"), out)
     except DatagenError as e:
         fail(str(e))
     for kind, paths in files.items():
@@ -247,18 +253,14 @@ def preview_command(
     from sesdf.preview import preview_file
 
     try:
-        path = preview_file(mesh, shards, subject, out, parse_yaws(yaws), size)
+        path = preview_file(mesh, shards, subject, out, parse_numbers(yaws, "--yaws"), size)
     except DatagenError as e:
         fail(str(e))
     typer.echo(f"wrote {path}")
 
 
 def main() -> None:
-    try:
-        app()
-    except DatagenError as e:
-        typer.echo(f"error: {e}", err=True)
-        sys.exit(2)
+    run_app(app)
 
 
 if __name__ == "__main__":

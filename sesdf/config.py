@@ -19,6 +19,8 @@ from datagen.recipe import parse_dataclass
 
 PRESET_DIR = Path(__file__).parent / "configs"
 PRESETS = ("tiny", "light", "paper")
+DEFAULT_PRESET = "tiny"
+EVAL_MODES = ("single", "fused")  # each view alone, averaged | all views at once
 FUSIONS = ("occlusion", "mean", "visibility", "normal")
 # Which body fit an example conditions on: the exact fit, a random perturbed copy ([perturb] bakes), or either.
 BODY_FITS = ("exact", "perturbed", "mixed")
@@ -219,8 +221,8 @@ class EvalConfig:
     def validate(self) -> tuple[str, str] | None:
         if not self.yaws_deg:
             return "yaws_deg", "must list at least one yaw"
-        if self.mode not in ("single", "fused"):
-            return "mode", "must be 'single' or 'fused'"
+        if self.mode not in EVAL_MODES:
+            return "mode", f"must be one of {', '.join(EVAL_MODES)}, got {self.mode!r}"
         if self.samples < 1:
             return "samples", "must be at least 1"
         if self.body_fit not in EVAL_BODY_FITS:
@@ -271,7 +273,7 @@ def config_from_dict(table: dict, where: str = "config") -> SesdfConfig:
 
 
 def load_config(
-    preset: str = "tiny", path: str | Path | None = None, overrides: dict | None = None
+    preset: str = DEFAULT_PRESET, path: str | Path | None = None, overrides: dict | None = None
 ) -> SesdfConfig:
     """The preset, then the user file on top of it, then `overrides` (e.g. from command-line flags)."""
     if preset not in PRESETS:

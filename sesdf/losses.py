@@ -25,25 +25,41 @@ def sesdf_losses(
     cfg: LossConfig,
 ) -> dict[str, torch.Tensor]:
     """surface: predictions at G_s (B, Ns); occupancy: at G_o (B, No); labels (B, No) in {0, 1}."""
-    l_o = F.binary_cross_entropy_with_logits(
-        occupancy.occupancy_logits, labels.to(occupancy.occupancy_logits.dtype)
-    )
+    l_o = occupancy_loss(occupancy, labels)
     zero = l_o.new_zeros(())
     terms = {"L_o": l_o, "L_s": zero, "L_r": zero, "d_abs": zero, "n_err": zero}
     if surface.sdf is not None:
-        d_abs = surface.sdf.abs().mean()
-        n_err = (surface.normals - surface_normals).norm(dim=-1).mean()
-        terms["L_s"] = cfg.lambda_d * d_abs + cfg.lambda_n * n_err
-        terms["L_r"] = ((occupancy.normals.norm(dim=-1) - 1.0) ** 2).mean()
-        terms["d_abs"], terms["n_err"] = d_abs, n_err
+        terms["L_s"], terms["d_abs"], terms["n_err"] = surface_loss(surface, surface_normals, cfg)
+        terms["L_r"] = unit_normal_loss(occupancy)
     terms["total"] = cfg.lambda_s * terms["L_s"] + cfg.lambda_o * terms["L_o"] + cfg.lambda_r * terms["L_r"]
     return terms
+
+
+def occupancy_loss(occupancy: Prediction, labels: torch.Tensor) -> torch.Tensor:
+    """L_o: binary cross-entropy of the occupancy logits at G_o against their labels."""
+    logits = occupancy.occupancy_logits
+    return F.binary_cross_entropy_with_logits(logits, labels.to(logits.dtype))
+
+
+def surface_loss(
+    surface: Prediction, surface_normals: torch.Tensor, cfg: LossConfig
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """L_s = lambda_d mean |d| + lambda_n mean ||n - n_gt|| over G_s, and its two means (d_abs, n_err)."""
+    d_abs = surface.sdf.abs().mean()
+    n_err = (surface.normals - surface_normals).norm(dim=-1).mean()
+    return cfg.lambda_d * d_abs + cfg.lambda_n * n_err, d_abs, n_err
+
+
+def unit_normal_loss(occupancy: Prediction) -> torch.Tensor:
+    """L_r = mean over G_o of (||n|| - 1)^2: predicted normals of unit length."""
+    return ((occupancy.normals.norm(dim=-1) - 1.0) ** 2).mean()
 
 
 def split_prediction(pred: Prediction, num_surface: int) -> tuple[Prediction, Prediction]:
     """One query over [G_s, G_o] -> the G_s part and the G_o part."""
 
     def part(t: torch.Tensor | None, sl: slice) -> torch.Tensor | None:
+        """t's points in `sl` (None stays None)."""
         return None if t is None else t[:, sl]
 
     s, o = slice(0, num_surface), slice(num_surface, None)

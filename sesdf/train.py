@@ -81,34 +81,14 @@ def loss_terms(model: SeSDFNet, batch: Batch, cfg: SesdfConfig) -> dict[str, tor
 
 
 def build_optimiser(model: SeSDFNet, cfg: SesdfConfig):
+    """Adam at the config's rate, with its step-decay schedule (stepped once per epoch)."""
     opt = torch.optim.Adam(model.parameters(), lr=cfg.train.lr)
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=cfg.train.lr_step_epochs, gamma=cfg.train.lr_gamma)
     return opt, sched
 
 
-def _rewrite_log(path: Path, upto_step: int) -> None:
-    """Keep the rows up to the resumed step (a crash after logging but before checkpointing leaves more)."""
-    if not path.exists():
-        return
-    with path.open(newline="") as f:
-        rows = [r for r in csv.DictReader(f) if int(r["step"]) <= upto_step]
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=LOG_FIELDS)
-    w.writeheader()
-    w.writerows(rows)
-    atomic_write_text(path, buf.getvalue())
-
-
-def _open_log(path: Path):
-    new = not path.exists()
-    f = path.open("a", newline="")
-    w = csv.DictWriter(f, fieldnames=LOG_FIELDS)
-    if new:
-        w.writeheader()
-    return f, w
-
-
 def _resolve_config(run_dir: Path, cfg: SesdfConfig | None, resume: bool) -> tuple[SesdfConfig, dict | None]:
+    """The config to train with and the checkpoint to resume, refusing a resume that does not match."""
     existing = latest_checkpoint(run_dir)
     if existing is not None and not resume:
         raise ConfigError("this run folder has checkpoints already; pass --resume to continue it, or pick a new --out",
@@ -125,6 +105,33 @@ def _resolve_config(run_dir: Path, cfg: SesdfConfig | None, resume: bool) -> tup
     return saved, state
 
 
+@dataclass(frozen=True)
+class _Goal:
+    """Where the run stops: a total step count, or a total epoch count."""
+
+    steps: int | None
+    epochs: int | None
+
+    @staticmethod
+    def of(cfg: SesdfConfig, steps: int | None, epochs: int | None) -> _Goal:
+        """The goal from --steps or --epochs (at most one), else the config's epochs."""
+        if steps is not None and epochs is not None:
+            raise ConfigError("give --steps or --epochs, not both")
+        return _Goal(
+            steps, epochs if epochs is not None else (None if steps is not None else cfg.train.epochs)
+        )
+
+    def reached(self, step: int, epoch: int) -> bool:
+        """Whether a run at this step and (loader) epoch is done."""
+        return step >= self.steps if self.steps is not None else epoch >= self.epochs
+
+    def total_steps(self, loader: ShardLoader, cfg: SesdfConfig) -> int:
+        """The step count the goal amounts to (for the progress bar)."""
+        if self.steps is not None:
+            return self.steps
+        return self.epochs * math.ceil(loader.num_records / cfg.data.batch_size)
+
+
 def train(
     shards: str | Path,
     run_dir: str | Path,
@@ -137,126 +144,179 @@ def train(
 ) -> TrainResult:
     """Train on `shards` into `run_dir` until `steps` total steps, or `epochs` total epochs (default: the config's)."""
     run_dir = Path(run_dir)
-    cfg, state = _resolve_config(run_dir, cfg, resume)
-    if steps is not None and epochs is not None:
-        raise ConfigError("give --steps or --epochs, not both")
-    if cfg.train.threads:
-        torch.set_num_threads(cfg.train.threads)
-    target_epochs = epochs if epochs is not None else (None if steps is not None else cfg.train.epochs)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(run_dir / "config.toml", cfg.to_toml())
-
-    device = resolve_device(cfg.train.device)
-    torch.manual_seed(cfg.train.seed)
-    model = SeSDFNet(cfg.model).to(device)
-    opt, sched = build_optimiser(model, cfg)
-    step, position = 0, None
-    if state is not None:
-        model.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimiser"])
-        sched.load_state_dict(state["scheduler"])
-        torch.set_rng_state(state["torch_rng"])
-        if device.type == "cuda" and state.get("cuda_rng") is not None:
-            torch.cuda.set_rng_state_all(state["cuda_rng"])
-        step, position = int(state["step"]), LoaderPosition.from_dict(state["loader"])
-    log_path = run_dir / "metrics.csv"
-    _rewrite_log(log_path, step)
+    cfg, state, goal = _resolve_run(run_dir, cfg, steps, epochs, resume)
+    device, model, opt, sched = _build(cfg)
+    step, position = _resume(state, model, opt, sched, device)
+    _rewrite_log(run_dir / "metrics.csv", step)
     result = TrainResult(run_dir, step, position.epoch if position else 0, count_parameters(model))
-
-    def checkpoint() -> Path:
-        state = {
-            "step": step,
-            "epoch": loader.position.epoch,
-            "loader": loader.position.to_dict(),
-            "model": model.state_dict(),
-            "optimiser": opt.state_dict(),
-            "scheduler": sched.state_dict(),
-            "torch_rng": torch.get_rng_state(),
-            "cuda_rng": torch.cuda.get_rng_state_all() if device.type == "cuda" else None,
-            "config_toml": cfg.to_toml(),
-            "model_args": model.constructor_args(),
-            "package_version": _package_version(),
-            "torch_version": str(torch.__version__),
-        }
-        return save_checkpoint(run_dir, state, cfg.train.keep_last)
-
-    def finished() -> bool:
-        if steps is not None:
-            return step >= steps
-        return loader.position.epoch >= target_epochs
-
     loader = ShardLoader(shards, cfg, position)
-    per_epoch = math.ceil(loader.num_records / cfg.data.batch_size)
-    total_steps = steps if steps is not None else target_epochs * per_epoch
-    bar = _progress(progress)
-    task = bar.add_task("train", total=total_steps, completed=step, info="") if bar else None
-    log_file, log = _open_log(log_path)
-    started = time.perf_counter()
-    window_t, window_records = started, 0
+    log = _MetricsLog(run_dir / "metrics.csv", cfg, progress, goal.total_steps(loader, cfg), step)
     saved_at = step if state is not None else -1
+
+    def save() -> Path:  # a checkpoint of the step reached
+        snapshot = _checkpoint_state(step, loader.position, model, opt, sched, cfg, device)
+        return save_checkpoint(run_dir, snapshot, cfg.train.keep_last)
+
     try:
-        if bar:
-            bar.start()
         model.train()
-        while not finished():
+        while not goal.reached(step, loader.position.epoch):
             for arrays in loader.epoch_batches():
                 batch = Batch.from_arrays(arrays).to(device)
                 opt.zero_grad(set_to_none=True)
                 terms = loss_terms(model, batch, cfg)
-                total = terms["total"]
-                if not torch.isfinite(total):
-                    parts = ", ".join(f"{k}={float(terms[k].detach()):.4g}" for k in ("L_s", "L_o", "L_r"))
-                    raise NonFiniteLoss(
-                        f"loss is {float(total.detach())} at step {step + 1} (epoch {arrays['epoch']}; {parts}); "
-                        "lower train.lr or the loss weights, or check the shards",
-                        run_dir,
-                    )
-                total.backward()
+                _check_finite(terms, step + 1, arrays["epoch"], run_dir)
+                terms["total"].backward()
                 if cfg.train.grad_clip:
                     torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.train.grad_clip)
                 opt.step()
                 step += 1
                 result.records += batch.size
-                window_records += batch.size
-                values = {k: float(v.detach()) for k, v in terms.items()}
-                result.losses = values
+                result.losses = values = {k: float(v.detach()) for k, v in terms.items()}
                 if on_step:
                     on_step(step, values)
-                if step % cfg.train.log_every == 0:
-                    now = time.perf_counter()
-                    rate = window_records / max(now - window_t, 1e-9)
-                    log.writerow({"step": step, "epoch": arrays["epoch"], "lr": opt.param_groups[0]["lr"],
-                                  **{k: f"{values[k]:.6g}" for k in LOG_FIELDS[3:9]},
-                                  "records_per_s": f"{rate:.3f}", "seconds": f"{now - started:.2f}"})  # fmt: skip
-                    log_file.flush()
-                    window_t, window_records = now, 0
-                    if bar:
-                        info = (f"loss {values['total']:.4f}  L_s {values['L_s']:.4f}  L_o {values['L_o']:.4f}  "
-                                f"L_r {values['L_r']:.4f}  {rate:.1f} rec/s")  # fmt: skip
-                        bar.update(task, completed=step, info=info)
-                if bar and step % cfg.train.log_every:
-                    bar.update(task, completed=step)
+                log.step(step, arrays["epoch"], opt.param_groups[0]["lr"], values, batch.size)
                 if step % cfg.train.checkpoint_every == 0:
-                    result.checkpoint, saved_at = checkpoint(), step
-                if steps is not None and step >= steps:
+                    result.checkpoint, saved_at = save(), step
+                if goal.steps is not None and step >= goal.steps:
                     break
             else:
                 sched.step()  # the epoch ran to its end (loader.position has moved to the next epoch)
-        if saved_at != step:
-            result.checkpoint = checkpoint()
-        elif result.checkpoint is None:
-            result.checkpoint = latest_checkpoint(run_dir)
+        # The last step's checkpoint, unless the loop just wrote it (or this call trained no step).
+        result.checkpoint = save() if saved_at != step else result.checkpoint or latest_checkpoint(run_dir)
     finally:
         loader.close()
-        log_file.close()
-        if bar:
-            bar.stop()
-    result.step, result.epoch = step, loader.position.epoch
-    result.seconds = time.perf_counter() - started
+        log.close()
+    result.step, result.epoch, result.seconds = step, loader.position.epoch, log.elapsed()
     return result
 
 
+def _resolve_run(run_dir: Path, cfg: SesdfConfig | None, steps, epochs, resume: bool):
+    """The run's config (the given one, or the saved one when resuming), its checkpoint (None for a new run)
+    and its goal; applies the config's thread count and writes the resolved config into the run folder."""
+    cfg, state = _resolve_config(run_dir, cfg, resume)
+    goal = _Goal.of(cfg, steps, epochs)
+    if cfg.train.threads:
+        torch.set_num_threads(cfg.train.threads)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(run_dir / "config.toml", cfg.to_toml())
+    return cfg, state, goal
+
+
+def _build(cfg: SesdfConfig):
+    """The device, then the seeded model, its optimiser and its scheduler."""
+    device = resolve_device(cfg.train.device)
+    torch.manual_seed(cfg.train.seed)
+    model = SeSDFNet(cfg.model).to(device)
+    opt, sched = build_optimiser(model, cfg)
+    return device, model, opt, sched
+
+
+def _resume(state: dict | None, model, opt, sched, device) -> tuple[int, LoaderPosition | None]:
+    """Restore model, optimiser, scheduler and RNG from a checkpoint; the step and loader position to go on from."""
+    if state is None:
+        return 0, None
+    model.load_state_dict(state["model"])
+    opt.load_state_dict(state["optimiser"])
+    sched.load_state_dict(state["scheduler"])
+    torch.set_rng_state(state["torch_rng"])
+    if device.type == "cuda" and state.get("cuda_rng") is not None:
+        torch.cuda.set_rng_state_all(state["cuda_rng"])
+    return int(state["step"]), LoaderPosition.from_dict(state["loader"])
+
+
+def _check_finite(terms: dict[str, torch.Tensor], step: int, epoch: int, run_dir: Path) -> None:
+    """Stop at the step whose loss is NaN or infinite, with its terms and what to change."""
+    total = terms["total"]
+    if not torch.isfinite(total):
+        parts = ", ".join(f"{k}={float(terms[k].detach()):.4g}" for k in ("L_s", "L_o", "L_r"))
+        raise NonFiniteLoss(
+            f"loss is {float(total.detach())} at step {step} (epoch {epoch}; {parts}); "
+            "lower train.lr or the loss weights, or check the shards",
+            run_dir,
+        )
+
+
+def _checkpoint_state(
+    step: int, position: LoaderPosition, model, opt, sched, cfg: SesdfConfig, device
+) -> dict:
+    """Everything a resume needs, and what a reader needs to rebuild the model (sesdf/checkpoint.py)."""
+    return {
+        "step": step,
+        "epoch": position.epoch,
+        "loader": position.to_dict(),
+        "model": model.state_dict(),
+        "optimiser": opt.state_dict(),
+        "scheduler": sched.state_dict(),
+        "torch_rng": torch.get_rng_state(),
+        "cuda_rng": torch.cuda.get_rng_state_all() if device.type == "cuda" else None,
+        "config_toml": cfg.to_toml(),
+        "model_args": model.constructor_args(),
+        "package_version": _package_version(),
+        "torch_version": str(torch.__version__),
+    }
+
+
+class _MetricsLog:
+    """metrics.csv, a row every `every` steps with the records per second since the last row, and the bar."""
+
+    def __init__(self, path: Path, cfg: SesdfConfig, progress: bool, total_steps: int, step: int):
+        self.every = cfg.train.log_every
+        self.bar = bar = _progress(progress)
+        self.task = bar.add_task("train", total=total_steps, completed=step, info="") if bar else None
+        new = not path.exists()
+        self.file = path.open("a", newline="")
+        self.writer = csv.DictWriter(self.file, fieldnames=LOG_FIELDS)
+        if new:
+            self.writer.writeheader()
+        self.started = self.window_t = time.perf_counter()
+        self.window_records = 0
+        if bar:
+            bar.start()
+
+    def step(self, step: int, epoch: int, lr: float, values: dict[str, float], records: int) -> None:
+        """Count a trained batch; on a logging step write its row and refresh the bar's figures."""
+        self.window_records += records
+        if step % self.every:
+            if self.bar:
+                self.bar.update(self.task, completed=step)
+            return
+        now = time.perf_counter()
+        rate = self.window_records / max(now - self.window_t, 1e-9)
+        self.writer.writerow({"step": step, "epoch": epoch, "lr": lr, **{k: f"{values[k]:.6g}" for k in LOG_FIELDS[3:9]},
+                              "records_per_s": f"{rate:.3f}", "seconds": f"{now - self.started:.2f}"})  # fmt: skip
+        self.file.flush()
+        self.window_t, self.window_records = now, 0
+        if self.bar:
+            info = (f"loss {values['total']:.4f}  L_s {values['L_s']:.4f}  L_o {values['L_o']:.4f}  "
+                    f"L_r {values['L_r']:.4f}  {rate:.1f} rec/s")  # fmt: skip
+            self.bar.update(self.task, completed=step, info=info)
+
+    def elapsed(self) -> float:
+        """Seconds since the log opened (the training time of this call)."""
+        return time.perf_counter() - self.started
+
+    def close(self) -> None:
+        """Close the file and stop the bar."""
+        self.file.close()
+        if self.bar:
+            self.bar.stop()
+
+
+def _rewrite_log(path: Path, upto_step: int) -> None:
+    """Keep the rows up to the resumed step (a crash after logging but before checkpointing leaves more)."""
+    if not path.exists():
+        return
+    with path.open(newline="") as f:
+        rows = [r for r in csv.DictReader(f) if int(r["step"]) <= upto_step]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=LOG_FIELDS)
+    w.writeheader()
+    w.writerows(rows)
+    atomic_write_text(path, buf.getvalue())
+
+
 def _package_version() -> str:
+    """The installed datagen version, recorded in each checkpoint."""
     from importlib import metadata
 
     try:
@@ -266,6 +326,7 @@ def _package_version() -> str:
 
 
 def _progress(enabled: bool):
+    """The rich progress bar, or None."""
     if not enabled:
         return None
     from datagen.progress_bar import progress_bar

@@ -19,13 +19,13 @@ from datagen.fit.adam import Adam
 from datagen.fit.body_params import (
     DEFAULT_POSE_JOINTS,
     AnnyPoseShape,
-    FixedShape,
+    ShapeFitter,
     Similarity,
-    anny_model_to_frame,
+    pose_shape_model,
     similarity_matrix,
 )
 from datagen.fit.scan_distance import ScanDistanceTerm, body_to_scan_distance
-from datagen.fit.silhouette import SilhouetteRenderer, hard_iou
+from datagen.fit.silhouette import SilhouetteRenderer, hard_iou, step_seed
 from datagen.render.camera import Camera, framing_half_height
 from datagen.subjects.record import BodyFit
 
@@ -79,6 +79,7 @@ class AlignSettings:
     seed: int = 0
 
     def validate(self) -> tuple[str, str] | None:
+        """(field, problem) for the first out-of-range setting, or None."""
         if not self.views:
             return "views", "must list at least one (yaw, pitch) view"
         if not self.levels:
@@ -112,9 +113,11 @@ class FitMetrics:
 
     @property
     def mean_iou(self) -> float:
+        """The IoU averaged over the views."""
         return float(np.mean(self.iou))
 
     def to_dict(self) -> dict:
+        """The figures as JSON-ready values."""
         return {"iou": list(self.iou), "mean_iou": self.mean_iou, "distance_m": dict(self.distance)}
 
 
@@ -135,6 +138,7 @@ class AlignResult:
     history: list[float] = field(default_factory=list)  # loss per iteration
 
     def to_dict(self) -> dict:
+        """The outcome and figures as JSON-ready values (alignment.json)."""
         return {
             "accepted": self.accepted,
             "reason": self.reason,
@@ -159,6 +163,34 @@ def view_cameras(settings: AlignSettings, resolution: int, boxes: list[np.ndarra
     ]
 
 
+def level_renderer(faces: np.ndarray, cameras: list[Camera], level: FitLevel, settings) -> SilhouetteRenderer:
+    """The body's differentiable silhouettes at one level, with the settings' objective (align or selfcalib)."""
+    return SilhouetteRenderer(
+        faces,
+        cameras,
+        spp=level.spp,
+        objective=settings.objective,
+        uncovered_weight=settings.uncovered_weight,
+    )
+
+
+@dataclass
+class _Alignment:
+    """One alignment's inputs and moving parts: the similarity, the pose/shape fit and the loss history."""
+
+    scan_vertices: np.ndarray
+    scan_faces: np.ndarray
+    body_vertices: np.ndarray
+    body_faces: np.ndarray
+    boxes: list[np.ndarray]  # the scan's and the fit's bounds: what every level's cameras frame
+    similarity: Similarity
+    shape: ShapeFitter
+    scan_term: ScanDistanceTerm | None
+    subset: np.ndarray  # the body vertices the 3D term sees
+    x_sim: np.ndarray
+    history: list[float] = field(default_factory=list)  # one loss per iteration; its length counts the steps
+
+
 def align_body(
     scan_vertices: np.ndarray,
     scan_faces: np.ndarray,
@@ -169,113 +201,125 @@ def align_body(
     """Fit `body` to the scan (both in one frame, metres). With `settings.pose`, an ANNY fit whose mesh is a
     similarity of `anny_body(body.params)` is also re-posed (and re-shaped) through ANNY."""
     started = time.perf_counter()
-    scan_vertices = np.asarray(scan_vertices, dtype=np.float64)
-    body_vertices = np.asarray(body.vertices, dtype=np.float64)
-    body_faces = body.faces
-    if len(scan_faces) == 0 or len(body_faces) == 0:
-        raise InputError("the scan or the body fit has no faces", where)
-    boxes = [np.array([v.min(0), v.max(0)]) for v in (scan_vertices, body_vertices)]
-    n_body = len(body_vertices)
-
-    to_frame = anny_model_to_frame(body) if settings.pose else None
-    if to_frame is not None:
-        shape_model = AnnyPoseShape(
-            body.params, settings.pose_joints, settings.shape, model_to_frame=to_frame
-        )
-    else:
-        shape_model = FixedShape(
-            np.concatenate([body_vertices, np.asarray(body.joints, dtype=np.float64).reshape(-1, 3)])
-        )
-    similarity = Similarity(pivot=body_vertices.mean(axis=0))
-    x_sim = np.zeros(similarity.size)
-    x_shape = np.zeros(shape_model.size)
-    scan_term = (
-        ScanDistanceTerm(scan_vertices, scan_faces, seed=settings.seed) if settings.scan_weight > 0 else None
-    )
-    subset = np.linspace(0, n_body - 1, min(settings.scan_points, n_body)).astype(np.int64)
-
-    before = evaluate(scan_vertices, scan_faces, body_vertices, body_faces, settings, boxes)
+    fit = _start(scan_vertices, scan_faces, body, settings, where)
+    before = _evaluate_fit(fit, fit.body_vertices, settings)
     if max(before.iou) == 0.0:
         raise InputError(
             "the body fit does not overlap the scan in any view; it is too far off to align", where
         )
-
-    lr_sim = np.array([settings.lr_rotation] * 3 + [settings.lr_translation] * 3 + [settings.lr_scale])
-    lr_shape = np.array(
-        [settings.lr_pose] * (3 * len(settings.pose_joints) if shape_model.size else 0)
-        + [settings.lr_shape] * (shape_model.size - 3 * len(settings.pose_joints) if shape_model.size else 0)
-    )
-    n_pose = 3 * len(settings.pose_joints) if shape_model.size else 0
-    history: list[float] = []
-    step = 0
     for level_index, level in enumerate(settings.levels):
-        cameras = view_cameras(settings, level.resolution, boxes)
-        renderer = SilhouetteRenderer(
-            body_faces,
-            cameras,
-            spp=level.spp,
-            objective=settings.objective,
-            uncovered_weight=settings.uncovered_weight,
-        )
-        scan_renderer = SilhouetteRenderer(scan_faces, cameras, spp=level.spp)
-        targets = [
-            scan_renderer.render(scan_vertices, k, settings.seed, 4 * level.spp) for k in range(len(cameras))
-        ]
-        fit_shape = shape_model.size > 0 and level_index >= settings.pose_from_level
-        opt_sim, opt_shape = Adam(similarity.size), Adam(shape_model.size)
-        jacobian = None
-        points = shape_model.points(x_shape)
-        for it in range(level.iterations):
-            if fit_shape and it > 0:
-                points = shape_model.points(x_shape)
-            world = similarity.apply(x_sim, points)
-            grad_world = np.zeros_like(world)
-            loss = 0.0
-            for view in renderer.loss_and_grad(world[:n_body], targets, seed=_seed(settings.seed, step)):
-                loss += view.loss / len(cameras)
-                grad_world[:n_body] += view.grad / len(cameras)
-            if scan_term is not None:
-                value, grad = scan_term.value_and_grad(world[subset])
-                loss += settings.scan_weight * value
-                grad_world[subset] += settings.scan_weight * grad
-            g_sim = np.einsum("nc,nck->k", grad_world, similarity.jacobian(x_sim, points))
-            x_sim = opt_sim.step(x_sim, g_sim, lr_sim * level.lr_scale)
-            if fit_shape:
-                if jacobian is None or it % settings.jacobian_every == 0:
-                    jacobian = shape_model.jacobian(x_shape)
-                linear = similarity_matrix(x_sim, similarity.pivot)[:3, :3]
-                g_shape = (
-                    np.einsum("nc,nck->k", grad_world @ linear, jacobian) + 2 * settings.pose_prior * x_shape
-                )
-                loss += settings.pose_prior * float(x_shape @ x_shape)
-                x_shape = opt_shape.step(x_shape, g_shape, lr_shape * level.lr_scale)
-                x_shape[:n_pose] = np.clip(
-                    x_shape[:n_pose], -settings.pose_limit_rad, settings.pose_limit_rad
-                )
-            history.append(float(loss))
-            step += 1
+        fit_shape = fit.shape.model.size > 0 and level_index >= settings.pose_from_level
+        _fit_level(fit, level, fit_shape, settings)
+    return _result(fit, body, before, settings, started)
 
+
+def _start(scan_vertices, scan_faces, body: BodyFit, settings: AlignSettings, where: str) -> _Alignment:
+    """Check the meshes and set up the parameters at zero (the fit as given)."""
+    scan_vertices = np.asarray(scan_vertices, dtype=np.float64)
+    body_vertices = np.asarray(body.vertices, dtype=np.float64)
+    if len(scan_faces) == 0 or len(body.faces) == 0:
+        raise InputError("the scan or the body fit has no faces", where)
+    model = pose_shape_model(body, settings.pose, settings.pose_joints, settings.shape)
+    shape = ShapeFitter(model, settings.lr_pose, settings.lr_shape, settings.pose_prior, settings.jacobian_every,
+                        pose_limit=settings.pose_limit_rad)  # fmt: skip
+    similarity = Similarity(pivot=body_vertices.mean(axis=0))
+    n_body = len(body_vertices)
+    return _Alignment(
+        scan_vertices=scan_vertices,
+        scan_faces=scan_faces,
+        body_vertices=body_vertices,
+        body_faces=body.faces,
+        boxes=[np.array([v.min(0), v.max(0)]) for v in (scan_vertices, body_vertices)],
+        similarity=similarity,
+        shape=shape,
+        scan_term=(
+            ScanDistanceTerm(scan_vertices, scan_faces, seed=settings.seed)
+            if settings.scan_weight > 0
+            else None
+        ),
+        subset=np.linspace(0, n_body - 1, min(settings.scan_points, n_body)).astype(np.int64),
+        x_sim=np.zeros(similarity.size),
+    )
+
+
+def _fit_level(fit: _Alignment, level: FitLevel, fit_shape: bool, settings: AlignSettings) -> None:
+    """One coarse-to-fine level: render the scan's silhouettes as targets, then take the level's steps."""
+    cameras = view_cameras(settings, level.resolution, fit.boxes)
+    renderer = level_renderer(fit.body_faces, cameras, level, settings)
+    scan_renderer = SilhouetteRenderer(fit.scan_faces, cameras, spp=level.spp)
+    targets = [
+        scan_renderer.render(fit.scan_vertices, k, settings.seed, 4 * level.spp) for k in range(len(cameras))
+    ]
+    opt_sim, lr_sim = Adam(fit.similarity.size), _similarity_lr(settings) * level.lr_scale
+    fit.shape.start_level()
+    points = fit.shape.points()
+    for it in range(level.iterations):
+        if fit_shape and it > 0:  # the body points change only while pose/shape is fitted
+            points = fit.shape.points()
+        world = fit.similarity.apply(fit.x_sim, points)
+        loss, grad_world = _silhouette_term(
+            renderer, world, len(fit.body_vertices), targets, step_seed(settings.seed, len(fit.history))
+        )
+        if fit.scan_term is not None:
+            value, grad = fit.scan_term.value_and_grad(world[fit.subset])
+            loss += settings.scan_weight * value
+            grad_world[fit.subset] += settings.scan_weight * grad
+        g_sim = np.einsum("nc,nck->k", grad_world, fit.similarity.jacobian(fit.x_sim, points))
+        fit.x_sim = opt_sim.step(fit.x_sim, g_sim, lr_sim)
+        if fit_shape:
+            # The body points sit under the similarity: pull their gradient back through its linear part.
+            linear = similarity_matrix(fit.x_sim, fit.similarity.pivot)[:3, :3]
+            loss += fit.shape.step(it, grad_world @ linear, level.lr_scale)
+        fit.history.append(float(loss))
+
+
+def _silhouette_term(
+    renderer: SilhouetteRenderer, world: np.ndarray, n_body: int, targets: list[np.ndarray], seed: int
+) -> tuple[float, np.ndarray]:
+    """The silhouette loss averaged over the views, and its gradient on `world` (zero on the joints)."""
+    grad_world = np.zeros_like(world)
+    loss = 0.0
+    views = renderer.loss_and_grad(world[:n_body], targets, seed=seed)
+    for view in views:
+        loss += view.loss / len(views)
+        grad_world[:n_body] += view.grad / len(views)
+    return loss, grad_world
+
+
+def _similarity_lr(settings: AlignSettings) -> np.ndarray:
+    """Step sizes of the 7 similarity parameters: rotation (3), translation (3), log-scale."""
+    return np.array([settings.lr_rotation] * 3 + [settings.lr_translation] * 3 + [settings.lr_scale])
+
+
+def _result(fit: _Alignment, body: BodyFit, before: FitMetrics, settings: AlignSettings, started: float):
+    """The aligned fit at rounded parameters, its figures and whether it is accepted."""
     # Mitsuba's backward pass adds gradients with atomics, so reruns differ around 1e-10; rounding to 1e-6
     # (a micrometre, a microradian) makes the written fit repeat byte for byte (bar a rounding-boundary case).
-    x_sim, x_shape = np.round(x_sim, 6), np.round(x_shape, 6)
-    points = shape_model.points(x_shape)
-    world = similarity.apply(x_sim, points)
-    after = evaluate(scan_vertices, scan_faces, world[:n_body], body_faces, settings, boxes)
+    x_sim, x_shape = np.round(fit.x_sim, 6), np.round(fit.shape.x, 6)
+    world = fit.similarity.apply(x_sim, fit.shape.model.points(x_shape))
+    n_body = len(fit.body_vertices)
+    after = _evaluate_fit(fit, world[:n_body], settings)
     reason = refusal_reason(before, after, settings)
-    params = shape_model.params(x_shape) if isinstance(shape_model, AnnyPoseShape) else dict(body.params)
+    model = fit.shape.model
+    reposed = isinstance(model, AnnyPoseShape)
     return AlignResult(
         vertices=world[:n_body],
         joints=world[n_body:],
-        similarity=similarity_matrix(x_sim, similarity.pivot),
-        model_to_frame=to_frame,
-        params=params,
+        similarity=similarity_matrix(x_sim, fit.similarity.pivot),
+        model_to_frame=model.model_to_frame if reposed else None,
+        params=model.params(x_shape) if reposed else dict(body.params),
         before=before,
         after=after,
         accepted=not reason,
         reason=reason,
         seconds=time.perf_counter() - started,
-        history=history,
+        history=fit.history,
     )
+
+
+def _evaluate_fit(fit: _Alignment, body_vertices: np.ndarray, settings: AlignSettings) -> FitMetrics:
+    """`evaluate` of these body vertices against this alignment's scan."""
+    return evaluate(fit.scan_vertices, fit.scan_faces, body_vertices, fit.body_faces, settings, fit.boxes)
 
 
 def refusal_reason(before: FitMetrics, after: FitMetrics, settings: AlignSettings) -> str:
@@ -311,8 +355,3 @@ def evaluate(
     return FitMetrics(
         iou=tuple(ious), distance=body_to_scan_distance(body_vertices, scan_vertices, scan_faces)
     )
-
-
-def _seed(base: int, step: int) -> int:
-    # A new sample pattern every step (averages Monte Carlo noise out), fixed by the base seed.
-    return (int(base) * 1_000_003 + step) % (2**31)

@@ -1,6 +1,7 @@
 """`datagen align DATASET --out DIR`: align every subject's body fit to its scan and write the results.
 
-Per subject (one worker call, a status back, never an exception that stops the run):
+Per subject (one task of the batch commands' subject loop, datagen.run.subject_loop, on the bake's Executor: a
+status back, never an exception that stops the run):
   OUT/{id}/body_aligned.ply     the aligned fit's mesh, in the subject's SOURCE coordinates (like body.ply)
   OUT/{id}/body_aligned.npz     ANNY fits re-posed by the alignment: the fitted parameters (same keys as body.npz)
   OUT/{id}/alignment.json       status, IoU and body-to-scan distance before/after, the similarity; written
@@ -8,6 +9,9 @@ Per subject (one worker call, a status back, never an exception that stops the r
 A refused fit (one that got worse) writes only alignment.json with the figures and the reason: the original fit
 stays the one to use. The dataset itself is never written to unless OUT is the dataset folder, and then only
 these new names, next to the original fit and never over it. OUT/alignment.json sums up the run.
+With --pose, a fit that cannot be re-posed (anything but an ANNY parameter fit) is aligned rigidly and its
+status says so. Exit codes (`exit_code`): 0 all aligned, 1 a subject failed, 3 none failed but a fit was
+refused (in this run or, for a skipped subject, an earlier one); 2 is the CLI's bad-argument/output code.
 """
 
 from __future__ import annotations
@@ -15,34 +19,36 @@ from __future__ import annotations
 import io
 import json
 import math
-import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
-from datagen.errors import DatagenError, OutputError
+from datagen.errors import OutputError
 from datagen.fit.align import AlignResult, AlignSettings, align_body
+from datagen.run.executor import Executor, LocalPoolExecutor
+from datagen.run.subject_loop import SubjectStatus, map_subjects, run_subject
 from datagen.shards.atomic import atomic_write_bytes
-from datagen.subjects.canonical import canonical_to_source, to_canonical
-from datagen.subjects.load import SubjectRef, discover, load_subject
+from datagen.subjects.canonical import canonical_to_source
+from datagen.subjects.load import SubjectRef, discover
+from datagen.subjects.prepare import SubjectOptions
 from datagen.subjects.record import apply_transform
 
 MARKER = "alignment.json"
+EXIT_FAILED, EXIT_REFUSED = 1, 3
+RESULTS = ("aligned", "refused", "failed", "skipped")  # what `outcome` says of a subject
 
 
 @dataclass(frozen=True)
-class SubjectStatus:
-    id: str
-    status: str  # "aligned" | "refused" | "failed" | "skipped" (done by an earlier run)
-    message: str = ""
-    before_iou: float | None = None
-    after_iou: float | None = None
-    before_distance_cm: float | None = None
-    after_distance_cm: float | None = None
-    seconds: float = 0.0
+class AlignTask:
+    subject_id: str
+    path: str  # what datagen.subjects.prepare.prepare_subject takes
+    out_dir: str  # OUT/{id}
+    dataset_root: str
+    settings: AlignSettings
+    options: SubjectOptions  # without fit tolerances: the misaligned fits are what this command is for
 
 
 def align_dataset(
@@ -50,49 +56,77 @@ def align_dataset(
     out: str | Path,
     settings: AlignSettings | None = None,
     progress: Callable[[SubjectStatus], None] | None = None,
+    subject_options: SubjectOptions | None = None,
+    workers: int = 1,
+    executor: Executor | None = None,
 ) -> list[SubjectStatus]:
+    """Align every subject on `executor` (default: a local pool of `workers` processes, as the bake), in the
+    batch commands' one subject loop (datagen.run.subject_loop); `progress(status)` after each subject.
+    subject_options: how subjects are loaded (body-model file, fit folder), as for every command; their fit
+    tolerances are not applied (the misaligned fits are what this command is for)."""
+    from datagen.subjects.confine import dataset_root
+
     settings = settings or AlignSettings()
+    subject_options = subject_options or SubjectOptions()
+    subject_options.check_paths()
     refs = discover(dataset)
     out = Path(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise OutputError(f"cannot create the output folder ({e.strerror})", out) from None
-    statuses = []
+    unchecked = replace(subject_options, fit_tolerance=math.inf, height_tolerance=math.inf)
+    root = str(dataset_root(dataset).resolve())
+    statuses, todo = [], []
     for ref in refs:
-        status = align_one(ref, out, settings)
+        task = AlignTask(ref.id, str(ref.path.resolve()), str((out / ref.id).resolve()), str(ref.root or root),
+                         settings, unchecked)
+        done = _previous(task)
+        if done is None:
+            todo.append(task)
+            continue
+        statuses.append(done)
+        if progress is not None:
+            progress(done)
+    for status in map_subjects(align_task, todo, executor or LocalPoolExecutor(workers)):
+        if status.state == "output_error":
+            raise OutputError(status.error or "cannot write the alignment")  # every other subject would fail too
         statuses.append(status)
         if progress is not None:
             progress(status)
+    statuses.sort(key=lambda s: s.subject_id)
     summary = {
         "dataset": str(Path(dataset).resolve()),
         "settings": _jsonable(asdict(settings)),
-        "subjects": [asdict(s) for s in statuses],
+        "subjects": [summary_entry(s) for s in statuses],
     }
     atomic_write_bytes(out / MARKER, (json.dumps(summary, indent=2) + "\n").encode())
     return statuses
 
 
-def align_one(ref: SubjectRef, out: Path, settings: AlignSettings) -> SubjectStatus:
-    """Align one subject; failures come back as a status (batch jobs record them and go on)."""
-    folder = out / ref.id
-    if (folder / MARKER).is_file():
-        previous = json.loads((folder / MARKER).read_text())
-        return SubjectStatus(ref.id, "skipped", f"done earlier ({previous.get('status')})")
-    started = time.perf_counter()
-    try:
-        subject = load_subject(ref.path)
-        # The fit check would refuse exactly the misaligned fits this command is for; the alignment
-        # reports the same figures (and more) itself.
-        canonical = to_canonical(subject, fit_tolerance=math.inf, height_tolerance=math.inf)
-        result = align_body(
-            canonical.scan.vertices, canonical.scan.faces, canonical.body, settings, str(ref.path)
-        )
-    except DatagenError as e:
-        return SubjectStatus(ref.id, "failed", str(e), seconds=time.perf_counter() - started)
+def align_task(task: AlignTask) -> SubjectStatus:
+    """One subject, in whichever process the executor runs it; never raises (run.subject_loop)."""
+    return run_subject(task, _align)
+
+
+def align_one(ref: SubjectRef, out: Path, settings: AlignSettings,
+              options: SubjectOptions | None = None) -> SubjectStatus:
+    """One subject in this process; failures come back as a status (batch jobs record them and go on)."""
+    from datagen.subjects.confine import dataset_root
+
+    unchecked = replace(options or SubjectOptions(), fit_tolerance=math.inf, height_tolerance=math.inf)
+    task = AlignTask(ref.id, str(ref.path), str(Path(out) / ref.id), str(ref.root or dataset_root(ref.path)),
+                     settings, unchecked)
+    return _previous(task) or align_task(task)
+
+
+def _align(canonical, task: AlignTask) -> dict:
+    settings, folder = task.settings, Path(task.out_dir)
+    result = align_body(canonical.scan.vertices, canonical.scan.faces, canonical.body, settings, task.path)
+    rigid_only = settings.pose and result.model_to_frame is None
     to_source = canonical_to_source(canonical)
     folder.mkdir(parents=True, exist_ok=True)
-    record = {"id": ref.id, "source": str(ref.path), **result.to_dict()}
+    record = {"id": task.subject_id, "source": task.path, **result.to_dict()}
     # The similarity in the subject's source coordinates: aligned = similarity_source @ original (pose off).
     record["similarity_source"] = (to_source @ result.similarity @ canonical.source_to_frame).tolist()
     if result.accepted:
@@ -109,21 +143,61 @@ def align_one(ref: SubjectRef, out: Path, settings: AlignSettings) -> SubjectSta
             record["model_to_source"] = (to_source @ result.similarity @ result.model_to_frame).tolist()
         record["files"] = files
     record["status"] = "aligned" if result.accepted else "refused"
+    note = rigid_only_note(canonical.body.model) if rigid_only else ""
+    if note:
+        record["pose"] = note
     atomic_write_bytes(folder / MARKER, (json.dumps(_jsonable(record), indent=2) + "\n").encode())
-    return _status(ref.id, result, time.perf_counter() - started)
+    return {"details": _details(result, note)}
 
 
-def _status(subject_id: str, result: AlignResult, seconds: float) -> SubjectStatus:
-    return SubjectStatus(
-        id=subject_id,
-        status="aligned" if result.accepted else "refused",
-        message=result.reason,
-        before_iou=result.before.mean_iou,
-        after_iou=result.after.mean_iou,
-        before_distance_cm=100 * result.before.distance["mean"],
-        after_distance_cm=100 * result.after.distance["mean"],
-        seconds=seconds,
-    )
+def rigid_only_note(model: str) -> str:
+    return (f"--pose: pose not fitted, only the similarity (a '{model}' fit cannot be re-posed; only ANNY "
+            "parameter fits can)")
+
+
+def outcome(status: SubjectStatus) -> str:
+    """One of RESULTS: the alignment's verdict for a subject that ran, else the status's state."""
+    return status.details.get("result", "aligned") if status.state == "ok" else status.state
+
+
+def summary_entry(status: SubjectStatus) -> dict:
+    """The subject's line in OUT/alignment.json (and what the CLI prints): outcome, message, figures."""
+    figures = {k: status.details.get(k) for k in _FIGURES}
+    message = status.error or status.details.get("message", "")
+    return {"id": status.subject_id, "status": outcome(status), "message": message, **figures,
+            "seconds": status.seconds}
+
+
+def exit_code(statuses: list[SubjectStatus]) -> int:
+    """0 all aligned (or done earlier), EXIT_FAILED if any subject failed, else EXIT_REFUSED if a fit was refused
+    (in this run, or in the earlier run a skipped subject was done by)."""
+    if any(outcome(s) == "failed" for s in statuses):
+        return EXIT_FAILED
+    return EXIT_REFUSED if any(s.details.get("result") == "refused" for s in statuses) else 0
+
+
+_FIGURES = ("before_iou", "after_iou", "before_distance_cm", "after_distance_cm")
+
+
+def _details(result: AlignResult, note: str = "") -> dict:
+    return {
+        "result": "aligned" if result.accepted else "refused",
+        "message": "; ".join(m for m in (result.reason, note) if m),
+        "before_iou": result.before.mean_iou,
+        "after_iou": result.after.mean_iou,
+        "before_distance_cm": 100 * result.before.distance["mean"],
+        "after_distance_cm": 100 * result.after.distance["mean"],
+    }
+
+
+def _previous(task: AlignTask) -> SubjectStatus | None:
+    """A skipped status where an earlier run finished this subject (its alignment.json is written last)."""
+    marker = Path(task.out_dir) / MARKER
+    if not marker.is_file():
+        return None
+    previous = json.loads(marker.read_text()).get("status")
+    return SubjectStatus(task.subject_id, "skipped",
+                         details={"result": previous, "message": f"done earlier ({previous})"})
 
 
 def _write_mesh(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:

@@ -8,6 +8,8 @@ parameters happens here: d loss / d x = sum over points of (d loss / d point) . 
   (body-models), so its Jacobian is a forward-difference linearisation, refreshed by the optimiser every few
   steps; the points themselves are always the exact model output. This keeps the fit on the body model's
   manifold (free per-vertex offsets flipped faces and did not recover true offsets, see issue 6).
+- `pose_shape_model` picks one of the two for a fit; `ShapeFitter` steps its parameters (alignment and
+  self-calibration share both).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from datagen.errors import InputError
+from datagen.fit.adam import Adam
 from datagen.fit.perturb_settings import DEFAULT_POSE_JOINTS  # ICON's 12; align/selfcalib import it here
 
 
@@ -38,6 +41,7 @@ class Similarity:
     size: int = 7
 
     def apply(self, x: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """`points` (N, 3) moved by the similarity with parameters x."""
         m = similarity_matrix(x, self.pivot)
         return points @ m[:3, :3].T + m[:3, 3]
 
@@ -55,17 +59,21 @@ class FixedShape:
     """A mesh-only fit (or a model we cannot re-pose): no shape parameters."""
 
     size = 0
+    pose_size = 0
 
     def __init__(self, points: np.ndarray):
         self._points = np.asarray(points, dtype=np.float64)
 
     def points(self, x: np.ndarray) -> np.ndarray:
+        """The fit's own points, whatever x (which is empty)."""
         return self._points
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
+        """(N, 3, 0): nothing to differentiate."""
         return np.zeros((len(self._points), 3, 0))
 
     def params(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        """No model parameters (callers keep the fit's own)."""
         return {}
 
 
@@ -91,9 +99,16 @@ class AnnyPoseShape:
 
     @property
     def size(self) -> int:
-        return 3 * len(self._slots) + (6 if self.shape else 0)
+        """Number of parameters: the pose entries, then the phenotypes."""
+        return self.pose_size + (6 if self.shape else 0)
+
+    @property
+    def pose_size(self) -> int:
+        """Number of pose parameters (3 per joint), which come first."""
+        return 3 * len(self._slots)
 
     def params(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        """ANNY parameters: `base` with x's pose deltas added and its phenotype deltas (clipped to [0, 1])."""
         out = {k: v.copy() for k, v in self.base.items()}
         for k, (group, row) in enumerate(self._slots):
             out[group][row] = out[group][row] + x[3 * k : 3 * k + 3]
@@ -104,6 +119,7 @@ class AnnyPoseShape:
         return out
 
     def points(self, x: np.ndarray) -> np.ndarray:
+        """ANNY's vertices, then its joints, for parameters x, in the fit's frame."""
         return self._points_batch([self.params(x)])[0]
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
@@ -119,6 +135,7 @@ class AnnyPoseShape:
         return np.stack([(pts[k + 1] - pts[0]) / steps[k] for k in range(self.size)], axis=-1)
 
     def _points_batch(self, batch: list[dict[str, np.ndarray]]) -> np.ndarray:
+        """(B, N + J, 3) points for a batch of ANNY parameter sets."""
         # Batched for speed (one call for all Jacobian columns); same maths as anny_body.anny_body.
         from datagen.subjects.anny_body import ANNY_TO_YUP, anny_model
 
@@ -151,3 +168,66 @@ def anny_model_to_frame(body, tolerance: float = 1e-3) -> np.ndarray | None:
     )
     residual = np.sqrt(cost / len(body.vertices))  # procrustes' cost is the summed squared distance
     return matrix if residual <= tolerance else None
+
+
+def pose_shape_model(body, pose: bool, joints: tuple[str, ...], shape: bool) -> FixedShape | AnnyPoseShape:
+    """ANNY's pose/shape parameters of `body` when `pose` is on and ANNY can re-pose this fit, else its fixed
+    points (vertices, then joints)."""
+    to_frame = anny_model_to_frame(body) if pose else None
+    if to_frame is not None:
+        return AnnyPoseShape(body.params, joints, shape, model_to_frame=to_frame)
+    vertices = np.asarray(body.vertices, dtype=np.float64)
+    return FixedShape(np.concatenate([vertices, np.asarray(body.joints, dtype=np.float64).reshape(-1, 3)]))
+
+
+def prior_term(x: np.ndarray, weight: float) -> tuple[float, np.ndarray]:
+    """weight * |x|^2, the pull of the pose/shape change back to the given fit (unseen joints stay put),
+    and its gradient."""
+    return weight * float(x @ x), 2 * weight * x
+
+
+class ShapeFitter:
+    """Adam on a shape model's parameters, from the loss gradient on its points, with the prior term.
+
+    The Jacobian (costly for ANNY) is refreshed every `jacobian_every` iterations of a level;
+    `pose_limit` bounds each pose component's change (None: unbounded)."""
+
+    def __init__(
+        self,
+        model: FixedShape | AnnyPoseShape,
+        lr_pose: float,
+        lr_shape: float,
+        prior: float,
+        jacobian_every: int,
+        pose_limit: float | None = None,
+    ):
+        self.model, self.prior, self.jacobian_every, self.pose_limit = (
+            model,
+            prior,
+            jacobian_every,
+            pose_limit,
+        )
+        self.lr = np.array([lr_pose] * model.pose_size + [lr_shape] * (model.size - model.pose_size))
+        self.x = np.zeros(model.size)
+        self.start_level()
+
+    def start_level(self) -> None:
+        """Fresh optimiser state and Jacobian: each coarse-to-fine level starts its own descent."""
+        self._adam = Adam(self.model.size)
+        self._jacobian: np.ndarray | None = None
+
+    def points(self) -> np.ndarray:
+        """The body points (vertices, then joints) at the current parameters."""
+        return self.model.points(self.x)
+
+    def step(self, iteration: int, grad_points: np.ndarray, lr_scale: float) -> float:
+        """One Adam step from d loss / d points; returns the prior term's value before the step."""
+        if self._jacobian is None or iteration % self.jacobian_every == 0:
+            self._jacobian = self.model.jacobian(self.x)
+        prior, grad_prior = prior_term(self.x, self.prior)
+        grad = np.einsum("nc,nck->k", grad_points, self._jacobian) + grad_prior
+        self.x = self._adam.step(self.x, grad, self.lr * lr_scale)
+        if self.pose_limit is not None:
+            n = self.model.pose_size
+            self.x[:n] = np.clip(self.x[:n], -self.pose_limit, self.pose_limit)
+        return prior

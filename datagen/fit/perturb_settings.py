@@ -6,6 +6,7 @@ The perturbation itself is `datagen.fit.perturb.perturb_fit`.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 # The 12 joints ICON perturbs, in ANNY's names: hips, knees, shoulders, elbows, two spine joints, neck, head.
 DEFAULT_POSE_JOINTS = (
@@ -37,16 +38,12 @@ class PerturbSettings:
     translation_m: float = 0.01  # global translation: uniform in a ball of this radius
     scale: float = 0.01  # global scale: uniform in [1 - scale, 1 + scale]
 
-    def validate(self) -> tuple[str, str] | None:
-        if self.copies < 1:
-            return "copies", "must be at least 1"
-        if self.copies > 99:
-            return "copies", "must be at most 99"  # shard members number the copies with two digits
-        for key in ("pose_sigma_rad", "shape_sigma", "rotation_deg", "translation_m", "scale"):
-            if getattr(self, key) < 0:
-                return key, "must be >= 0"
-        if self.rotation_deg > 180.0:
-            return "rotation_deg", "must be at most 180"
-        if self.scale >= 1.0:
-            return "scale", "must be below 1"
-        return None
+    # Checked by the recipe parser. copies: shard members number the copies with two digits.
+    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {
+        "copies": (1, 99),
+        "pose_sigma_rad": (0.0, 1.0),
+        "shape_sigma": (0.0, 1.0),
+        "rotation_deg": (0.0, 180.0),
+        "translation_m": (0.0, 1.0),
+        "scale": (0.0, 0.5),
+    }

@@ -27,10 +27,10 @@ import numpy as np
 
 from datagen.errors import InputError
 from datagen.fit.adam import Adam
-from datagen.fit.align import FitLevel
-from datagen.fit.body_params import DEFAULT_POSE_JOINTS, AnnyPoseShape, FixedShape, anny_model_to_frame
+from datagen.fit.align import FitLevel, level_renderer
+from datagen.fit.body_params import DEFAULT_POSE_JOINTS, AnnyPoseShape, ShapeFitter, pose_shape_model
 from datagen.fit.displacement import SmoothOffsets, unit_vertex_normals
-from datagen.fit.silhouette import SilhouetteRenderer, hard_iou, resize_mask
+from datagen.fit.silhouette import SilhouetteRenderer, hard_iou, resize_mask, step_seed
 from datagen.render.camera import Camera
 from datagen.shards.atomic import atomic_write_bytes
 from datagen.subjects.anny_body import anny_body
@@ -74,7 +74,9 @@ class SelfCalibSettings:
     clothing_smoothness: float = 20.0  # lambda of (I + lambda L)
     lr_clothing: float = 0.003  # metres per step at lr_scale 1
     clothing_weight: float = 1.0  # per square metre of mean squared offset (a weak pull towards the body)
-    clothing_inward_weight: float = 100.0  # per square metre of mean squared inward offset (clothes lie outside)
+    clothing_inward_weight: float = (
+        100.0  # per square metre of mean squared inward offset (clothes lie outside)
+    )
     eval_spp: int = 16
     seed: int = 0
 
@@ -90,6 +92,7 @@ class SelfCalibResult:
     offsets: np.ndarray | None = None  # with `clothing`: the fitted offset of each body vertex (metres)
 
     def to_dict(self) -> dict:
+        """The cameras and figures as JSON-ready values (what `write_cameras` writes)."""
         return {
             "cameras": [c.to_dict() for c in self.cameras],
             "iou_before": list(self.iou_before),
@@ -131,6 +134,100 @@ def camera_with(camera: Camera, phi: np.ndarray) -> Camera:
     )
 
 
+class _CameraDeltas:
+    """One level's camera changes phi (CAMERA_FIELDS per view, the shared fields moved as one) and their Adam
+    state. The sensors stay at `base`; a change shows as the body moved by anchor @ view(camera(phi))."""
+
+    def __init__(self, base: list[Camera], shared_idx: np.ndarray, settings: SelfCalibSettings):
+        self.base, self.shared_idx = base, shared_idx
+        self.anchors = [invert_similarity(view_similarity(c)) for c in base]
+        self.phis = [np.zeros(len(CAMERA_FIELDS)) for _ in base]
+        self._adams = [Adam(len(CAMERA_FIELDS)) for _ in base]
+        self._shared_adam = Adam(len(shared_idx))
+        self.lr = np.array([settings.lr_angle_deg] * 2 + [settings.lr_target] * 3 + [settings.lr_scale])
+
+    def moves(self) -> list[np.ndarray]:
+        """Per view, the 4x4 that shows the body to the fixed sensor as the moved camera would see it."""
+        views = zip(self.base, self.phis, self.anchors, strict=True)
+        return [anchor @ view_similarity(camera_with(c, phi)) for c, phi, anchor in views]
+
+    def gradient(self, k: int, points: np.ndarray, grad: np.ndarray) -> np.ndarray:
+        """View k's d loss / d phi from d loss / d (moved) points."""
+        return _camera_gradient(self.base[k], self.phis[k], self.anchors[k], points, grad)
+
+    def step(self, grads: list[np.ndarray], lr_scale: float) -> None:
+        """One Adam step per view, the shared fields taking one common step from the summed gradient."""
+        idx = self.shared_idx
+        common = self._shared_adam.step(
+            self.phis[0][idx], sum(g[idx] for g in grads), self.lr[idx] * lr_scale
+        )
+        lr_views = self.lr.copy()
+        lr_views[idx] = 0.0
+        for k, grad in enumerate(grads):
+            self.phis[k] = self._adams[k].step(self.phis[k], grad, lr_views * lr_scale)
+            self.phis[k][idx] = common
+
+    def cameras(self, width: int, height: int) -> list[Camera]:
+        """The moved cameras, at the given image size."""
+        views = zip(self.base, self.phis, strict=True)
+        return [replace(camera_with(c, phi), width=width, height=height) for c, phi in views]
+
+
+class _Clothing:
+    """The clothing layer: offsets d = smooth(u) along the body's normals, with Adam on u."""
+
+    def __init__(self, faces: np.ndarray, n_body: int, settings: SelfCalibSettings):
+        self.smooth = SmoothOffsets(faces, n_body, settings.clothing_smoothness)
+        self.settings = settings
+        self.u = np.zeros(n_body)
+        self.start_level()
+
+    def start_level(self) -> None:
+        """Fresh optimiser state for a new level."""
+        self._adam = Adam(len(self.u), uniform=True)
+
+    def offsets(self) -> np.ndarray:
+        """Each body vertex's offset along its normal (metres)."""
+        return self.smooth.offsets(self.u)
+
+    def step(
+        self, offsets: np.ndarray, grad_surface: np.ndarray, normals: np.ndarray, lr_scale: float
+    ) -> float:
+        """One Adam step from d loss / d dressed surface; returns the clothing prior's value before it."""
+        value, grad_prior = clothing_prior(offsets, self.settings)
+        grad = np.einsum("nc,nc->n", grad_surface, normals) + grad_prior
+        self.u = self._adam.step(self.u, self.smooth.gradient(grad), self.settings.lr_clothing * lr_scale)
+        return value
+
+
+@dataclass(frozen=True)
+class _Level:
+    """One coarse-to-fine level: its camera changes, renderer and resized masks."""
+
+    deltas: _CameraDeltas
+    renderer: SilhouetteRenderer
+    targets: list[np.ndarray]
+    scale: float  # this level's pixels per mask pixel
+    lr_scale: float
+    fit_shape: bool  # pose/shape is fitted at this level
+
+
+@dataclass
+class _Calibration:
+    """One self-calibration's inputs and moving parts: cameras, pose/shape, clothing and the loss history."""
+
+    masks: list[np.ndarray]
+    body: BodyFit
+    cameras: list[Camera]  # the estimate so far, at the masks' own size
+    shape: ShapeFitter
+    clothing: _Clothing | None
+    shared_idx: np.ndarray  # the CAMERA_FIELDS every view shares
+    kp_rows: np.ndarray | None  # the keypoints' rows of body.joints
+    kp_targets: list[np.ndarray] | None  # per view, (J, 3) keypoints in mask pixels
+    iou_before: tuple[float, ...]
+    history: list[float] = field(default_factory=list)  # one loss per iteration; its length counts the steps
+
+
 def selfcalibrate(
     masks: list[np.ndarray],
     initial_cameras: list[Camera],
@@ -145,32 +242,26 @@ def selfcalibrate(
     joints `settings.keypoint_joints` (rows of `body.joints`). Clothes do not move joints, so keypoints pin
     the cameras where clothed masks alone leave them loose."""
     started = time.perf_counter()
+    cal = _start(masks, initial_cameras, body, settings, names, keypoints)
+    for level_index, level in enumerate(settings.levels):
+        fit_shape = cal.shape.model.size > 0 and level_index >= settings.pose_from_level
+        _fit_level(cal, level, fit_shape, settings)
+    return _result(cal, settings, started)
+
+
+def _start(masks, initial_cameras, body, settings: SelfCalibSettings, names, keypoints) -> _Calibration:
+    """Check the inputs, make the shared body and its free parts, and measure the starting IoU."""
     names = names or [f"view {k}" for k in range(len(masks))]
     masks = [np.asarray(m, dtype=np.float64) for m in masks]
     _check_masks(masks, initial_cameras, names)
     body = shared_body(body) if isinstance(body, list) else body
-    n_body = len(body.vertices)
-    height, width = masks[0].shape
-    to_frame = anny_model_to_frame(body) if settings.pose else None
-    if to_frame is not None:
-        shape_model = AnnyPoseShape(
-            body.params, settings.pose_joints, settings.shape, model_to_frame=to_frame
-        )
-    else:
-        shape_model = FixedShape(np.concatenate([body.vertices, np.asarray(body.joints).reshape(-1, 3)]))
-    x_shape = np.zeros(shape_model.size)
-    lr_camera = np.array([settings.lr_angle_deg] * 2 + [settings.lr_target] * 3 + [settings.lr_scale])
+    model = pose_shape_model(body, settings.pose, settings.pose_joints, settings.shape)
+    shape = ShapeFitter(
+        model, settings.lr_pose, settings.lr_shape, settings.pose_prior, settings.jacobian_every
+    )
     unknown = sorted(set(settings.shared) - set(CAMERA_FIELDS))
     if unknown:
         raise InputError(f"unknown shared camera field '{unknown[0]}' (known: {', '.join(CAMERA_FIELDS)})")
-    shared_idx = np.array([CAMERA_FIELDS.index(f) for f in settings.shared], dtype=np.int64)
-    lr_views = lr_camera.copy()
-    lr_views[shared_idx] = 0.0
-    lr_shape = np.array(
-        [settings.lr_pose] * (3 * len(settings.pose_joints))
-        + [settings.lr_shape] * (6 if settings.shape else 0)
-    )[: shape_model.size]
-
     kp_rows, kp_targets = _check_keypoints(keypoints, masks, body, settings, names)
     iou_before = _ious(masks, initial_cameras, body.vertices, body.faces, settings)
     for iou, name in zip(iou_before, names, strict=True):
@@ -180,91 +271,109 @@ def selfcalibrate(
                 "is too far off for self-calibration",
                 name,
             )
-    current = list(initial_cameras)
-    history: list[float] = []
-    step = 0
-    clothing = SmoothOffsets(body.faces, n_body, settings.clothing_smoothness) if settings.clothing else None
-    u_clothing = np.zeros(n_body)
-    for level_index, level in enumerate(settings.levels):
-        scale = level.resolution / max(width, height)
-        size = {"width": max(8, round(width * scale)), "height": max(8, round(height * scale))}
-        # The sensors sit at the estimate reached so far; this level's deltas start from zero.
-        base = [replace(c, **size) for c in current]
-        anchors = [invert_similarity(view_similarity(c)) for c in base]
-        renderer = SilhouetteRenderer(
-            body.faces,
-            base,
-            spp=level.spp,
-            objective=settings.objective,
-            uncovered_weight=settings.uncovered_weight,
-        )
-        targets = [resize_mask(m, size["width"], size["height"]) for m in masks]
-        phis = [np.zeros(len(CAMERA_FIELDS)) for _ in masks]
-        optimisers = [Adam(len(CAMERA_FIELDS)) for _ in masks]
-        opt_shared = Adam(len(shared_idx))
-        opt_shape = Adam(shape_model.size)
-        opt_clothing = Adam(n_body, uniform=True)
-        fit_shape = shape_model.size > 0 and level_index >= settings.pose_from_level
-        jacobian = None
-        for it in range(level.iterations):
-            if it == 0 or fit_shape:  # the body changes only while its pose/shape is fitted
-                points = shape_model.points(x_shape)
-                normals = unit_vertex_normals(points[:n_body], body.faces) if clothing else None
-            surface = points[:n_body]
-            if clothing is not None:
-                offsets = clothing.offsets(u_clothing)
-                surface = surface + offsets[:, None] * normals
-            moves = [
-                anchor @ view_similarity(camera_with(c, phi))
-                for c, phi, anchor in zip(base, phis, anchors, strict=True)
-            ]
-            moved = [surface @ g[:3, :3].T + g[:3, 3] for g in moves]
-            views = renderer.loss_and_grad(moved, targets, seed=(settings.seed * 1_000_003 + step) % (2**31))
-            loss = float(np.mean([v.loss for v in views]))
-            grad_points = np.zeros_like(points)
-            grads = []
-            for k, view in enumerate(views):
-                grads.append(
-                    _camera_gradient(base[k], phis[k], anchors[k], surface, view.grad) / len(views)
-                )
-                grad_points[:n_body] += view.grad @ moves[k][:3, :3] / len(views)
-            if kp_targets is not None:
-                for k, c in enumerate(base):
-                    value, g_phi, g_pts = _keypoint_term(
-                        c, phis[k], points[n_body + kp_rows], kp_targets[k], scale
-                    )
-                    loss += settings.keypoint_weight * value / len(views)
-                    grads[k] += settings.keypoint_weight * g_phi / len(views)
-                    grad_points[n_body + kp_rows] += settings.keypoint_weight * g_pts / len(views)
-            common = opt_shared.step(
-                phis[0][shared_idx], sum(g[shared_idx] for g in grads), lr_camera[shared_idx] * level.lr_scale
-            )
-            for k, grad in enumerate(grads):
-                phis[k] = optimisers[k].step(phis[k], grad, lr_views * level.lr_scale)
-                phis[k][shared_idx] = common
-            if fit_shape:
-                if jacobian is None or it % settings.jacobian_every == 0:
-                    jacobian = shape_model.jacobian(x_shape)
-                g_shape = np.einsum("nc,nck->k", grad_points, jacobian) + 2 * settings.pose_prior * x_shape
-                loss += settings.pose_prior * float(x_shape @ x_shape)
-                x_shape = opt_shape.step(x_shape, g_shape, lr_shape * level.lr_scale)
-            if clothing is not None:
-                inward = np.minimum(offsets, 0.0)
-                loss += (settings.clothing_weight * float(np.mean(offsets**2))
-                         + settings.clothing_inward_weight * float(np.mean(inward**2)))  # fmt: skip
-                g_offsets = np.einsum("nc,nc->n", grad_points[:n_body], normals) + (
-                    2.0 * (settings.clothing_weight * offsets + settings.clothing_inward_weight * inward) / n_body
-                )
-                u_clothing = opt_clothing.step(
-                    u_clothing, clothing.gradient(g_offsets), settings.lr_clothing * level.lr_scale
-                )
-            history.append(loss)
-            step += 1
-        current = [
-            replace(camera_with(c, phi), width=width, height=height)
-            for c, phi in zip(base, phis, strict=True)
-        ]
+    return _Calibration(
+        masks=masks,
+        body=body,
+        cameras=list(initial_cameras),
+        shape=shape,
+        clothing=_Clothing(body.faces, len(body.vertices), settings) if settings.clothing else None,
+        shared_idx=np.array([CAMERA_FIELDS.index(f) for f in settings.shared], dtype=np.int64),
+        kp_rows=kp_rows,
+        kp_targets=kp_targets,
+        iou_before=iou_before,
+    )
 
+
+def _fit_level(cal: _Calibration, level: FitLevel, fit_shape: bool, settings: SelfCalibSettings) -> None:
+    """One coarse-to-fine level: sensors at the estimate so far, the level's steps, then the new estimate."""
+    height, width = cal.masks[0].shape
+    scale = level.resolution / max(width, height)
+    size = {"width": max(8, round(width * scale)), "height": max(8, round(height * scale))}
+    # The sensors sit at the estimate reached so far; this level's camera changes start from zero.
+    deltas = _CameraDeltas([replace(c, **size) for c in cal.cameras], cal.shared_idx, settings)
+    lv = _Level(
+        deltas,
+        level_renderer(cal.body.faces, deltas.base, level, settings),
+        [resize_mask(m, size["width"], size["height"]) for m in cal.masks],
+        scale,
+        level.lr_scale,
+        fit_shape,
+    )
+    cal.shape.start_level()
+    if cal.clothing is not None:
+        cal.clothing.start_level()
+    n_body = len(cal.body.vertices)
+    for it in range(level.iterations):
+        if it == 0 or fit_shape:  # the body changes only while its pose/shape is fitted
+            points = cal.shape.points()
+            normals = unit_vertex_normals(points[:n_body], cal.body.faces) if cal.clothing else None
+        cal.history.append(_step(cal, lv, it, points, normals, settings))
+    cal.cameras = deltas.cameras(width, height)
+
+
+def _step(cal: _Calibration, lv: _Level, it: int, points, normals, settings: SelfCalibSettings) -> float:
+    """One iteration: every loss term and its gradients, then a step of every free part; returns the loss."""
+    n_body = len(cal.body.vertices)
+    surface = points[:n_body]
+    if cal.clothing is not None:
+        offsets = cal.clothing.offsets()
+        surface = surface + offsets[:, None] * normals
+    seed = step_seed(settings.seed, len(cal.history))
+    loss, grads, grad_surface = _silhouette_term(lv.renderer, lv.deltas, surface, lv.targets, seed)
+    grad_points = np.zeros_like(points)
+    grad_points[:n_body] = grad_surface
+    if cal.kp_targets is not None:
+        rows = n_body + cal.kp_rows
+        terms = _keypoint_terms(lv.deltas, points[rows], cal.kp_targets, lv.scale, settings.keypoint_weight)
+        for k, (value, g_phi, g_joints) in enumerate(terms):
+            loss += value
+            grads[k] += g_phi
+            grad_points[rows] += g_joints
+    lv.deltas.step(grads, lv.lr_scale)
+    if lv.fit_shape:
+        loss += cal.shape.step(it, grad_points, lv.lr_scale)
+    if cal.clothing is not None:
+        loss += cal.clothing.step(offsets, grad_points[:n_body], normals, lv.lr_scale)
+    return loss
+
+
+def _silhouette_term(renderer, deltas: _CameraDeltas, surface: np.ndarray, targets, seed: int):
+    """The silhouette loss averaged over the views, its per-view camera gradients and its surface gradient."""
+    moves = deltas.moves()
+    views = renderer.loss_and_grad([surface @ g[:3, :3].T + g[:3, 3] for g in moves], targets, seed=seed)
+    loss = float(np.mean([v.loss for v in views]))
+    grads = [deltas.gradient(k, surface, view.grad) / len(views) for k, view in enumerate(views)]
+    grad_surface = np.zeros_like(surface)
+    for view, move in zip(views, moves, strict=True):
+        grad_surface += view.grad @ move[:3, :3] / len(views)
+    return loss, grads, grad_surface
+
+
+def _keypoint_terms(deltas: _CameraDeltas, joints: np.ndarray, targets, scale: float, weight: float):
+    """Per view, its weighted share of the mean keypoint term and that share's gradients (phi, joints)."""
+    out = []
+    for k, target in enumerate(targets):
+        value, g_phi, g_joints = _keypoint_term(deltas.base[k], deltas.phis[k], joints, target, scale)
+        out.append(
+            (weight * value / len(targets), weight * g_phi / len(targets), weight * g_joints / len(targets))
+        )
+    return out
+
+
+def clothing_prior(offsets: np.ndarray, settings: SelfCalibSettings) -> tuple[float, np.ndarray]:
+    """A weak pull of the clothing offsets towards the body and a strong one against offsets inside it
+    (clothes lie outside), and its gradient."""
+    inward = np.minimum(offsets, 0.0)
+    value = (settings.clothing_weight * float(np.mean(offsets**2))
+             + settings.clothing_inward_weight * float(np.mean(inward**2)))  # fmt: skip
+    grad = (
+        2.0 * (settings.clothing_weight * offsets + settings.clothing_inward_weight * inward) / len(offsets)
+    )
+    return value, grad
+
+
+def _result(cal: _Calibration, settings: SelfCalibSettings, started: float) -> SelfCalibResult:
+    """The rounded cameras, body and clothing, and the IoU they reach."""
     # Rounded so reruns repeat byte for byte (Mitsuba's atomic gradient sums differ around 1e-10).
     cameras = [
         replace(
@@ -274,22 +383,21 @@ def selfcalibrate(
             target=tuple(round(t, 6) for t in c.target),
             half_height=round(c.half_height, 6),
         )
-        for c in current
+        for c in cal.cameras
     ]
-    x_shape = np.round(x_shape, 6)
-    points = shape_model.points(x_shape)
-    out_body = replace(body, vertices=points[:n_body], params=shape_model.params(x_shape) or body.params)
-    if isinstance(shape_model, AnnyPoseShape):
+    body, model, n_body = cal.body, cal.shape.model, len(cal.body.vertices)
+    x_shape = np.round(cal.shape.x, 6)
+    points = model.points(x_shape)
+    out_body = replace(body, vertices=points[:n_body], params=model.params(x_shape) or body.params)
+    if isinstance(model, AnnyPoseShape):
         out_body = replace(out_body, joints=points[n_body:])
-    offsets = None
-    dressed = out_body.vertices
-    if clothing is not None:
-        offsets = np.round(clothing.offsets(u_clothing), 6)
+    offsets, dressed = None, out_body.vertices
+    if cal.clothing is not None:
+        offsets = np.round(cal.clothing.offsets(), 6)
         dressed = dressed + offsets[:, None] * unit_vertex_normals(dressed, body.faces)
-    iou_after = _ious(masks, cameras, dressed, body.faces, settings)
-    return SelfCalibResult(
-        cameras, out_body, iou_before, iou_after, time.perf_counter() - started, history, offsets
-    )
+    iou_after = _ious(cal.masks, cameras, dressed, body.faces, settings)
+    seconds = time.perf_counter() - started
+    return SelfCalibResult(cameras, out_body, cal.iou_before, iou_after, seconds, cal.history, offsets)
 
 
 def write_cameras(path: str | Path, result: SelfCalibResult) -> None:
@@ -333,6 +441,7 @@ def _keypoint_term(
     norm = (camera.height / 2) ** 2 * max(float(confidence.sum()), 1e-9)
 
     def value(p: np.ndarray) -> tuple[float, np.ndarray]:
+        """The term and the pixel residuals at camera change `p`."""
         uv, _ = camera_with(camera, p).project(joints)
         r = uv - uv_target
         return float(np.sum(confidence[:, None] * r * r) / norm), r
@@ -370,6 +479,7 @@ def _check_keypoints(keypoints, masks, body: BodyFit, settings: SelfCalibSetting
 
 
 def _check_masks(masks: list[np.ndarray], cameras: list[Camera], names: list[str]) -> None:
+    """Refuse a missing, mismatched, out-of-range or empty mask, naming it."""
     if not masks:
         raise InputError("self-calibration needs at least one mask")
     if len(cameras) != len(masks) or len(names) != len(masks):
@@ -389,6 +499,7 @@ def _check_masks(masks: list[np.ndarray], cameras: list[Camera], names: list[str
 
 
 def _ious(masks, cameras, vertices, faces, settings: SelfCalibSettings) -> tuple[float, ...]:
+    """Per view, the hard IoU of the mesh's silhouette (fixed seed, the masks' size) with its mask."""
     height, width = masks[0].shape
     renderer = SilhouetteRenderer(
         faces, [replace(c, width=width, height=height) for c in cameras], spp=settings.eval_spp

@@ -120,6 +120,7 @@ class SilhouetteRenderer:
         self._uploaded: np.ndarray | None = None
 
     def _sensor(self, camera: Camera) -> dict:
+        """The Mitsuba sensor of `camera`'s perspective stand-in."""
         mi = self.mi
         standin = standin_camera(camera)
         return {
@@ -141,6 +142,7 @@ class SilhouetteRenderer:
         }
 
     def _upload(self, vertices: np.ndarray, differentiable: bool) -> None:
+        """Set the mesh's vertex positions, tracking their gradient when `differentiable`."""
         vertices = np.asarray(vertices, dtype=np.float64)
         if vertices.shape != (self.vertex_count, 3):
             raise ValueError(f"expected ({self.vertex_count}, 3) vertices, got {vertices.shape}")
@@ -206,6 +208,12 @@ class SilhouetteRenderer:
                 ViewLoss(loss=float(np.asarray(loss)), soft_iou=float(np.asarray(soft_iou)), grad=grad)
             )
         return out
+
+
+def step_seed(base: int, step: int) -> int:
+    """The render seed of an optimisation step: a new sample pattern every step (averages Monte Carlo noise
+    out), fixed by the base seed."""
+    return (int(base) * 1_000_003 + step) % (2**31)
 
 
 def hard_iou(a: np.ndarray, b: np.ndarray) -> float:

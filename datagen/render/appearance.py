@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from datagen.render.colour import DEFAULT_GREY_SRGB, srgb_to_linear
+from datagen.subjects.normals import vertex_normals
 from datagen.subjects.record import ScanMesh
 
 
@@ -36,22 +37,9 @@ class Appearance:
 
 
 def smooth_normals(vertices: np.ndarray, faces: np.ndarray, given: np.ndarray | None = None) -> np.ndarray:
-    """Unit vertex normals: the scan's own where valid, else area-weighted face normals; never NaN or zero."""
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    face_n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # length = 2 * area: area weighting
-    acc = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(acc, f[:, k], face_n)
-    if given is not None:
-        g = np.asarray(given, dtype=np.float64)
-        ok = np.isfinite(g).all(axis=1) & (np.linalg.norm(np.nan_to_num(g), axis=1) > 1e-8)
-        acc[ok] = g[ok]
-    length = np.linalg.norm(acc, axis=1, keepdims=True)
-    bad = length[:, 0] <= 1e-20
-    acc[bad] = (0.0, 0.0, 1.0)  # unreferenced or fully degenerate vertex: any unit vector, never NaN
-    length[bad] = 1.0
-    return (acc / length).astype(np.float32)
+    """Unit float32 vertex normals as the sampler's (datagen.subjects.normals: welded across UV seams, the
+    scan's own where valid, never NaN), but area-weighted where computed."""
+    return vertex_normals(vertices, faces, given, weighting="area")[0].astype(np.float32)
 
 
 def prepare_appearance(scan: ScanMesh) -> Appearance:

@@ -1,6 +1,7 @@
 """`datagen render`: one subject or a dataset folder -> loose per-view files under OUT/{subject id}/.
 
-Subjects are loaded with the shared loaders (load -> canonical -> validate, as the bake does), rendered
+Subjects run through the batch commands' one subject loop (datagen.run.subject_loop: prepare -> work ->
+status, on the same Executor as the bake, so `--workers` and failure accounting mean the same), are rendered
 with `render_subject` and written with `write_view`. OUT/recipe.toml holds the resolved recipe and each
 OUT/{id}/render.json (written last) the subject's summary; a rerun skips subjects whose summary matches
 the recipe digest, back end and view selection. A subject that fails is reported and the others go on.
@@ -9,36 +10,38 @@ Views are encoded and written on a background thread while the next one renders 
 
 from __future__ import annotations
 
-import time
+import functools
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from datagen.errors import ConfigError, DatagenError, OutputError
+from datagen.errors import ConfigError, OutputError
 from datagen.recipe import Recipe
+from datagen.run.executor import Executor, LocalPoolExecutor
+from datagen.run.subject_loop import SubjectStatus, map_subjects, run_subject
 from datagen.shards.atomic import atomic_write_bytes
 from datagen.shards.encode import decode_json, encode_json
+from datagen.subjects.prepare import SubjectOptions
 
 SUMMARY_NAME = "render.json"
 
 
-@dataclass
-class SubjectSummary:
+@dataclass(frozen=True)
+class RenderTask:
     subject_id: str
-    ok: bool
-    views: int = 0
-    seconds: float = 0.0  # load + render + write
-    load_seconds: float = 0.0  # load, canonical frame, validation
-    bytes: int = 0
-    backend: str = ""
-    error: str | None = None
-    skipped: bool = False  # already complete from an earlier run
-    repaired_pixels: int = 0  # NaN/inf pixels zeroed (should stay 0)
-    stats: dict = field(default_factory=dict)
+    path: str  # what datagen.subjects.prepare.prepare_subject takes
+    out_dir: str  # OUT/{id}
+    dataset_root: str
+    recipe: Recipe
+    backend: str
+    views: tuple[int, ...] | None
+    options: SubjectOptions = field(default_factory=SubjectOptions)
 
     @property
-    def views_per_second(self) -> float:
-        return self.views / self.seconds if self.seconds > 0 else 0.0
+    def key(self) -> dict:
+        """What a finished render.json must match for a rerun to skip the subject."""
+        views = sorted(set(self.views)) if self.views is not None else None
+        return {"recipe": self.recipe.digest(), "backend": self.backend, "views": views}
 
 
 def count_views(recipe: Recipe, views: Sequence[int] | None) -> int:
@@ -54,11 +57,16 @@ def render_path(
     *,
     backend: str | None = None,
     views: Sequence[int] | None = None,
-    on_view: Callable[[str, int], None] | None = None,
-    on_subject: Callable[[SubjectSummary], None] | None = None,
-) -> list[SubjectSummary]:
-    """Render every subject at `path`; `on_view(subject_id, done)` after each view, `on_subject` after each subject."""
+    on_subject: Callable[[SubjectStatus], None] | None = None,
+    subject_options: SubjectOptions | None = None,
+    workers: int = 1,
+    executor: Executor | None = None,
+) -> list[SubjectStatus]:
+    """Render every subject at `path` on `executor` (default: a local pool of `workers` processes, as the bake);
+    `on_subject` after each subject. subject_options: how subjects are loaded (body-model file, fit folder,
+    tolerances), as for every command."""
     from datagen.render.pipeline import check_backend
+    from datagen.subjects.confine import dataset_root
     from datagen.subjects.load import discover
 
     out = Path(out)
@@ -69,68 +77,83 @@ def render_path(
             raise ConfigError(f"--views {what} the recipe's {recipe.render.views} views (0..{recipe.render.views - 1})")
     refs = discover(path)
     check_backend(recipe, backend)
+    subject_options = subject_options or SubjectOptions()
+    subject_options.check_paths()
     try:
         out.mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(out / "recipe.toml", recipe.to_toml().encode())
     except OSError as e:
         raise OutputError(f"cannot write render output ({e.strerror or e})", out) from None
-    summaries = []
-    for ref in refs:
-        summary = render_one(ref, recipe, out / ref.id, backend=backend, views=views, on_view=on_view)
-        summaries.append(summary)
+    root = str(dataset_root(path).resolve())
+    tasks = [RenderTask(ref.id, str(ref.path.resolve()), str((out / ref.id).resolve()), str(ref.root or root),
+                        recipe, backend or recipe.render.backend, None if views is None else tuple(views),
+                        subject_options) for ref in refs]
+    statuses, todo = [], []
+    for task in tasks:
+        done = _previous(task)
+        if done is None:
+            todo.append(task)
+            continue
+        statuses.append(done)
         if on_subject is not None:
-            on_subject(summary)
-    return summaries
+            on_subject(done)
+    pool = executor or LocalPoolExecutor(workers, recipe.bake.recycle_after or None)
+    for status in map_subjects(render_task, todo, pool):
+        if status.state == "output_error":
+            raise OutputError(status.error or "cannot write render output")  # every other subject would fail too
+        statuses.append(status)
+        if on_subject is not None:
+            on_subject(status)
+    return sorted(statuses, key=lambda s: s.subject_id)
 
 
-def render_one(ref, recipe: Recipe, out_dir: Path, *, backend=None, views=None, on_view=None) -> SubjectSummary:
-    from datagen.render.output import ViewWriter
+def render_task(task: RenderTask) -> SubjectStatus:
+    """One subject, in whichever process the executor runs it; never raises (run.subject_loop)."""
+    return run_subject(task, _render)
+
+
+def render_one(ref, recipe: Recipe, out_dir: Path, *, backend=None, views=None, on_view=None,
+               options: SubjectOptions | None = None) -> SubjectStatus:
+    """One subject in this process (scripts/bench_render.py); `on_view(subject_id, done)` after each view."""
+    from datagen.subjects.confine import dataset_root
+
+    task = RenderTask(ref.id, str(ref.path), str(out_dir), str(ref.root or dataset_root(ref.path)), recipe,
+                      backend or recipe.render.backend, None if views is None else tuple(views),
+                      options or SubjectOptions())
+    return _previous(task) or run_subject(task, functools.partial(_render, on_view=on_view))
+
+
+def _render(subject, task: RenderTask, on_view: Callable[[str, int], None] | None = None) -> dict:
+    from datagen.render.output import ViewWriter, write_subject_record
     from datagen.render.pipeline import render_subject
-    from datagen.subjects.canonical import to_canonical
-    from datagen.subjects.load import load_subject
-    from datagen.subjects.validate import validate_subject
 
-    backend = backend or recipe.render.backend
-    key = {"recipe": recipe.digest(), "backend": backend, "views": sorted(set(views)) if views is not None else None}
-    done = _previous(out_dir, key)
-    if done is not None:
-        return done
-    start = time.perf_counter()
-    summary = SubjectSummary(ref.id, ok=False, backend=backend)
+    out_dir = Path(task.out_dir)
+    write_subject_record(subject, out_dir)  # source_to_canonical: the views' cameras are canonical
+    count, backend, repaired = 0, task.backend, 0
+    with ViewWriter(out_dir, task.recipe.render.exr_compression) as writer:
+        for view in render_subject(subject, task.recipe, views=task.views, backend=task.backend):
+            writer.submit(view)
+            count += 1
+            backend = view.backend
+            repaired += sum(v for k, v in view.stats.items() if "nonfinite" in k)
+            if on_view is not None:
+                on_view(task.subject_id, count)
+    details = {"backend": backend, "repaired_pixels": repaired}  # NaN/inf pixels zeroed (should stay 0)
+    # Timings stay out of the file, so two renders of the same input compare equal with `diff -r`.
+    saved = {"subject_id": task.subject_id, "ok": True, "views": count, "bytes": writer.bytes, "error": None,
+             **details, "stats": {}, "key": task.key}
+    atomic_write_bytes(out_dir / SUMMARY_NAME, encode_json(saved))
+    return {"views": count, "bytes": writer.bytes, "details": details}
+
+
+def _previous(task: RenderTask) -> SubjectStatus | None:
+    """The status of an earlier complete run of the same recipe, back end and views, if there is one."""
     try:
-        subject = validate_subject(to_canonical(load_subject(ref.path)), ref.path)
-        summary.load_seconds = round(time.perf_counter() - start, 3)
-        with ViewWriter(out_dir, recipe.render.exr_compression) as writer:
-            for view in render_subject(subject, recipe, views=views, backend=backend):
-                writer.submit(view)
-                summary.views += 1
-                summary.backend = view.backend
-                summary.repaired_pixels += sum(v for k, v in view.stats.items() if "nonfinite" in k)
-                if on_view is not None:
-                    on_view(ref.id, summary.views)
-        summary.bytes = writer.bytes
-    except OutputError:
-        raise  # the output folder is unusable: every other subject would fail the same way
-    except DatagenError as e:
-        summary.error = str(e)
-    except Exception as e:  # one subject's problem (or a bug it triggers) must not stop the others
-        summary.error = f"{type(e).__name__}: {e}"
-    summary.seconds = round(time.perf_counter() - start, 3)
-    if summary.error is None:
-        summary.ok = True
-        # Timings stay out of the file, so two renders of the same input compare equal with `diff -r`.
-        saved = {k: v for k, v in asdict(summary).items() if k not in ("seconds", "load_seconds", "skipped")}
-        atomic_write_bytes(out_dir / SUMMARY_NAME, encode_json({**saved, "key": key}))
-    return summary
-
-
-def _previous(out_dir: Path, key: dict) -> SubjectSummary | None:
-    """The summary of an earlier complete run of the same recipe, back end and views, if there is one."""
-    try:
-        saved = decode_json((out_dir / SUMMARY_NAME).read_bytes())
+        saved = decode_json((Path(task.out_dir) / SUMMARY_NAME).read_bytes())
     except (OSError, ValueError):
         return None
-    if saved.pop("key", None) != key:
+    if saved.get("key") != task.key:
         return None
-    fields = {k: v for k, v in saved.items() if k in SubjectSummary.__dataclass_fields__}
-    return SubjectSummary(**{**fields, "skipped": True})
+    details = {"backend": saved.get("backend", ""), "repaired_pixels": saved.get("repaired_pixels", 0)}
+    return SubjectStatus(task.subject_id, "skipped", views=saved.get("views", 0), bytes=saved.get("bytes", 0),
+                         details=details)

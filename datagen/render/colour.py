@@ -68,9 +68,3 @@ def hue_rotation_matrix(deg: float) -> np.ndarray:
 def albedo_matrix(brightness: float, saturation: float, hue_shift_deg: float) -> np.ndarray:
     """The 3x3 linear-RGB matrix of one albedo change."""
     return brightness * hue_rotation_matrix(hue_shift_deg) @ saturation_matrix(saturation)
-
-
-def apply_matrix(matrix: np.ndarray, rgb: np.ndarray) -> np.ndarray:
-    """(..., 3) colours through a 3x3 matrix, clipped to the physical albedo range [0, 1]."""
-    out = np.asarray(rgb, dtype=np.float32) @ np.asarray(matrix, dtype=np.float32).T
-    return np.clip(out, 0.0, 1.0)

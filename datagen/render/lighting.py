@@ -11,9 +11,13 @@ Why this shape: PIFu-style soft environment lighting rendered by Monte Carlo at 
 RMS noise on a body (measured here, 512x512, `direct` integrator); a delta key light is sampled exactly
 (one shadow ray), and the environment, kept smooth and given zero emitter-sampling weight, is reached by
 cosine-weighted BSDF samples, which are nearly noiseless on open surfaces: 9-12% relative RMS at 4 spp.
+Where the body hides part of the sky (cast shadows, under collars and lapels) those samples are hit-or-miss,
+so the default Mitsuba integrator, `baked_sky` (sky_exposure.py), ray traces the sky's shadowed light once
+per subject instead: the sky is fixed in the canonical frame and only its colour changes per view.
 
 - Mitsuba renders it exactly: an `envmap` (lat-long bitmap in Mitsuba's own mapping, below) and a
-  `directional` emitter, shadows included.
+  `directional` emitter, shadows included (`direct`, `path`); or the delta lights exactly plus the baked
+  sky exposure times ambient_rgb (`baked_sky`).
 - pyrender has no such lights, so its shaded image is computed from its normal and albedo passes: the
   environment's order-2 spherical-harmonic irradiance (exact here: L is linear in d) plus the key's and
   point lights' cosine terms, without shadows. The SH coefficients are stored with every view.

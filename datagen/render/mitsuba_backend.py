@@ -12,8 +12,10 @@ Two passes per view, each one `mi.render` call:
 - AOVs: the `aov` integrator (hit, position, shading normal, albedo), one sample at each pixel centre
   (stratified sampler without jitter, box filter), so the AOVs never blend surfaces at silhouettes; depth
   is computed from the position, since Mitsuba's depth AOV is the ray length from the near-clip plane;
-- RGB: `direct` (or `path`) at the recipe's spp with emitters hidden, so the background is black and the
-  alpha channel is the anti-aliased coverage.
+- RGB: at the recipe's spp with emitters hidden, so the background is black and the alpha channel is the
+  anti-aliased coverage. `baked_sky` (the default, sky_exposure.py): the key and point lights with one
+  shadow ray each plus the sky's light from a per-vertex exposure ray traced when the subject's scene is
+  built, so the sky adds no noise; `direct` / `path`: Mitsuba's own Monte Carlo integrators.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from datagen.render.appearance import prepare_appearance, smooth_normals
 from datagen.render.camera import Camera
 from datagen.render.lighting import ENV_HEIGHT, environment_map, key_to_world
 from datagen.render.result import ViewRender, encode_rgb, geometry_aovs, repair_nonfinite
+from datagen.render.sky_exposure import bake_sky_exposure, baked_sky_integrator
 from datagen.render.variation import AlbedoChange, Lighting
 from datagen.render.views import ViewSpec, subject_radius
 from datagen.subjects.record import Subject
@@ -144,11 +147,16 @@ class MitsubaRenderer:
                 {"type": "scene", "body": _mesh("body", subject.body.vertices, subject.body.faces, body_normals)}
             )
         self.aov_integrator = mi.load_dict({"type": "aov", "aovs": _AOV_CHANNELS})
-        if self.settings.integrator == "path":
-            shade = {"type": "path", "max_depth": self.settings.max_depth, "hide_emitters": True}
+        self.sky_bake_seconds = 0.0
+        if self.settings.integrator == "baked_sky":
+            start = time.perf_counter()
+            exposure = bake_sky_exposure(self.scene, app.vertices, app.normals, self.settings.sky_samples)
+            self.rgb_integrator = baked_sky_integrator(exposure)
+            self.sky_bake_seconds = time.perf_counter() - start
+        elif self.settings.integrator == "path":
+            self.rgb_integrator = mi.load_dict({"type": "path", "max_depth": self.settings.max_depth, "hide_emitters": True})
         else:
-            shade = {"type": "direct", "hide_emitters": True}
-        self.rgb_integrator = mi.load_dict(shade)
+            self.rgb_integrator = mi.load_dict({"type": "direct", "hide_emitters": True})
         self._sensor_key = None
 
     # --- per-subject set-up -----------------------------------------------------------------------
@@ -209,6 +217,8 @@ class MitsubaRenderer:
         self.params["env.data"] = mi.TensorXf(padded)
         self.params["key.to_world"] = _opaque_matrix(key_to_world(lighting))
         self.params["key.irradiance.value"] = dr.opaque(mi.Color3f, lighting.key_rgb)
+        if hasattr(self.rgb_integrator, "set_ambient"):
+            self.rgb_integrator.set_ambient(lighting.ambient_rgb)
         for k, light in enumerate(lighting.point_lights[: self.point_lights]):
             self.params[f"point{k}.position"] = dr.opaque(mi.Point3f, light.position)
             self.params[f"point{k}.intensity.value"] = dr.opaque(mi.Color3f, light.intensity)
@@ -283,6 +293,7 @@ class MitsubaRenderer:
 
     def close(self) -> None:
         """Drop this subject's scene so Dr.Jit can reuse its memory for the next one."""
-        for name in ("scene", "body_scene", "params", "base", "labels", "cells", "aov_sensor", "rgb_sensor", "sensor_params"):
+        for name in ("scene", "body_scene", "params", "base", "labels", "cells", "aov_sensor", "rgb_sensor", "sensor_params",
+                     "rgb_integrator"):
             if hasattr(self, name):
                 setattr(self, name, None)

@@ -1,14 +1,18 @@
 """The loose output of `datagen render`: a folder of files per subject that a person can open.
 
-Per view `view_NNN` (`view_NNN_vK` for further albedo variants):
-  view_NNN.rgb.png        uint8 sRGB, premultiplied over black
-  view_NNN.mask.png       0/255: the pixel centre sees the subject (where the AOVs are defined)
-  view_NNN.alpha.png      8-bit anti-aliased coverage of the RGB samples
-  view_NNN.{aov}.exr      each AOV the recipe lists (albedo RGB, normal XYZ as RGB, depth Y, position RGB);
-                          depth/position float32, albedo/normal half (datagen.shards.encode)
-  view_NNN.body_{mask.png,depth.exr,normal.exr}   with body_aovs
-  view_NNN.json           camera, variation values, conventions, file names: written LAST, so a view whose
-                          JSON exists is complete (a crash leaves at most temporaries, never a torn file).
+Per view `view_NNNN` (`view_NNNN_vK` for further albedo variants):
+  view_NNNN.rgb.png        uint8 sRGB, premultiplied over black
+  view_NNNN.mask.png       8-bit anti-aliased coverage of the RGB samples: the same encoding and meaning as a
+                           shard's `mask.png` (datagen.shards.encode.encode_mask)
+  view_NNNN.aov_mask.png   0/255: the pixel centre sees the subject, i.e. where the AOVs are defined
+  view_NNNN.{aov}.exr      each AOV the recipe lists (albedo RGB, normal XYZ as RGB, depth Y, position RGB);
+                           depth/position float32, albedo/normal half (datagen.shards.encode)
+  view_NNNN.body_{mask.png,depth.exr,normal.exr}   with body_aovs
+  view_NNNN.json           camera, variation values, conventions, file names: written LAST, so a view whose
+                           JSON exists is complete (a crash leaves at most temporaries, never a torn file).
+Per subject, beside the views:
+  subject.json             `source_to_canonical` (4x4: canonical = M @ source, as in a shard's subject.json), the
+                           body model and the subject id; written before the views
 Every file is written under a temporary name and renamed into place (datagen.shards.atomic).
 """
 
@@ -25,13 +29,15 @@ from datagen.render.result import ViewRender
 from datagen.shards.atomic import atomic_write_bytes
 from datagen.shards.encode import encode_exr, encode_json, encode_mask, encode_png
 
+SUBJECT_RECORD = "subject.json"
+
 
 def view_files(view: ViewRender, exr_compression: str = "zip") -> dict[str, bytes]:
     """File name -> bytes for one view, the JSON last."""
     files = {
         f"{view.name}.rgb.png": encode_png(view.rgb),
-        f"{view.name}.mask.png": encode_png(np.where(view.mask, 255, 0).astype(np.uint8)),
-        f"{view.name}.alpha.png": encode_mask(view.alpha),
+        f"{view.name}.mask.png": encode_mask(view.alpha),
+        f"{view.name}.aov_mask.png": encode_png(np.where(view.mask, 255, 0).astype(np.uint8)),
     }
     for name, image in sorted(view.aovs.items()):
         files[f"{view.name}.{name}.exr"] = encode_exr(name, image, exr_compression)
@@ -43,6 +49,27 @@ def view_files(view: ViewRender, exr_compression: str = "zip") -> dict[str, byte
     meta["files"] = sorted(files)
     files[f"{view.name}.json"] = encode_json(meta)
     return files
+
+
+def subject_record(subject) -> dict:
+    """What a consumer of the views needs to map them back onto the source scan (cameras are canonical)."""
+    return {
+        "id": subject.id,
+        "source_to_canonical": np.asarray(subject.source_to_frame, dtype=np.float64).tolist(),
+        "body_model": subject.body.model,
+    }
+
+
+def write_subject_record(subject, out_dir: str | Path) -> int:
+    """Write OUT/{id}/subject.json atomically; returns the bytes written."""
+    out_dir = Path(out_dir)
+    data = encode_json(subject_record(subject))
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(out_dir / SUBJECT_RECORD, data)
+    except OSError as e:
+        raise OutputError(f"cannot write render output ({e.strerror or e})", out_dir) from None
+    return len(data)
 
 
 def write_view(view: ViewRender, out_dir: str | Path, exr_compression: str = "zip") -> int:

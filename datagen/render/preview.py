@@ -18,6 +18,8 @@ from datagen.shards.atomic import atomic_write_bytes
 from datagen.shards.encode import encode_png
 
 OUTLINE_RGB = (60, 255, 90)
+SHEET_COLUMNS = 8  # views per subject, evenly spaced
+THUMB_SIZE = 160  # thumbnail side in pixels
 _VIEW = re.compile(r"^(view_\d+(?:_v\d+)?)\.rgb\.png$")
 
 
@@ -53,7 +55,9 @@ def _label(folder: Path, view: str) -> str:
         return f"{folder.name} {view}"
 
 
-def contact_sheet(path: str | Path, out: str | Path, *, columns: int = 8, size: int = 160) -> dict:
+def contact_sheet(
+    path: str | Path, out: str | Path, *, columns: int = SHEET_COLUMNS, size: int = THUMB_SIZE
+) -> dict:
     """Write the sheet PNG; returns {"subjects", "views", "path"}."""
     path, out = Path(path), Path(out)
     if not path.is_dir():

@@ -6,6 +6,7 @@ Conventions of the arrays (both back ends; docs/conventions.md has the frame and
   (Mitsuba: `spp` samples, box filter; pyrender: no multisampling, so alpha = mask).
 - mask (H, W) bool: the pixel CENTRE sees the subject. The AOVs are one sample at the pixel centre, so they
   are exact there (no blending of foreground and background at silhouettes) and defined where mask is True.
+  (Files: `datagen render` writes it as `aov_mask.png`; its `mask.png` is `alpha`, as in a shard.)
 - aovs, float32, 0 on background (every one), only those the recipe lists:
   "albedo" (H, W, 3) linear-RGB reflectance after this view's albedo change, in [0, 1];
   "normal" (H, W, 3) unit shading normal (interpolated vertex normals) in CAMERA space: OpenGL axes,
@@ -45,8 +46,8 @@ class ViewRender:
 
     @property
     def name(self) -> str:
-        """File stem of this view: 'view_007', or 'view_007_v1' for a further albedo variant."""
-        return f"view_{self.index:03d}" + (f"_v{self.variant}" if self.variant else "")
+        """File stem of this view: 'view_0007', or 'view_0007_v1' for a further albedo variant (as in shards)."""
+        return f"view_{self.index:04d}" + (f"_v{self.variant}" if self.variant else "")
 
     def metadata(self) -> dict:
         return {
@@ -61,8 +62,8 @@ class ViewRender:
             "aovs": sorted(self.aovs),
             "conventions": {
                 "rgb": "uint8 sRGB, premultiplied over black",
-                "alpha": "anti-aliased coverage of the rgb samples",
-                "mask": "pixel centre sees the subject; AOVs are one sample at the pixel centre",
+                "mask": "anti-aliased coverage of the rgb samples (as a shard's mask.png)",
+                "aov_mask": "pixel centre sees the subject; AOVs are one sample at the pixel centre",
                 "albedo": "linear RGB reflectance after the view's albedo change; 0 on background",
                 "normal": "unit shading normal in camera space (x right, y up, +z toward camera); 0 on background",
                 "depth": "-z_cam in metres from the eye plane (camera axis, not ray length); 0 on background",

@@ -1,12 +1,13 @@
 """Render and variation settings: the `[render]` and `[variation]` sections of a recipe.
 
-Every field is documented where it is declared; `validate()` returns (key, problem) so the recipe parser
-can name the offending key in its one-line error.
+Every field is documented where it is declared; numeric ranges are in `BOUNDS` (checked by the recipe
+parser), and `validate()` returns (key, problem) for the rest, so the parser names the key in its one-line error.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 KNOWN_AOVS = ("albedo", "normal", "depth", "position")
 
@@ -25,7 +26,10 @@ class RenderSettings:
     aovs: tuple[str, ...] = ("albedo", "normal", "depth")  # float AOVs written as OpenEXR
     body_aovs: bool = False  # also render the body fit's normal/depth/mask from the same cameras
     backend: str = "mitsuba"  # or "pyrender"
-    integrator: str = "direct"  # Mitsuba: "direct" (one bounce, the paper-style look) or "path"
+    # Mitsuba: "baked_sky" (exact key/point lights + the sky's shadowed light ray traced once per subject,
+    # sky_exposure.py: no sky noise at any spp), "direct" (one bounce, Monte Carlo sky) or "path"
+    integrator: str = "baked_sky"
+    sky_samples: int = 64  # "baked_sky" only: rays per scan vertex for the sky exposure (once per subject)
     max_depth: int = 3  # Mitsuba "path" only: longest light path
     pixel_filter: str = "box"  # Mitsuba RGB reconstruction filter: "box" (sharp, exact coverage) or "gaussian"
     variant: str = "auto"  # Mitsuba variant: "auto" (cuda_ad_rgb where CUDA works, else llvm_ad_rgb) or a name
@@ -33,20 +37,24 @@ class RenderSettings:
     jpeg_quality: int = 95
     exr_compression: str = "zip"  # OpenEXR compression of the float AOVs: "zip", "zips", "piz", "rle", "none"
 
+    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {
+        "views": (1, 3600),  # 0.1 degrees apart at most
+        "yaw_start_deg": (-360.0, 360.0),
+        "pitch_range_deg": (-89.0, 89.0),
+        "width": (8, 8192),
+        "height": (8, 8192),
+        "fov_deg": (1.0, 150.0),
+        "fill": (0.05, 1.0),
+        "spp": (1, 4096),
+        "sky_samples": (1, 4096),
+        "max_depth": (1, 64),
+        "jpeg_quality": (1, 100),
+    }
+
     def validate(self) -> tuple[str, str] | None:
-        if self.views < 1:
-            return "views", "must be at least 1"
-        if not (8 <= self.width <= 8192 and 8 <= self.height <= 8192):
-            return "width", "and height must be between 8 and 8192"
         if self.projection not in ("orthographic", "perspective"):
             return "projection", "must be 'orthographic' or 'perspective'"
-        if not 1.0 <= self.fov_deg <= 150.0:
-            return "fov_deg", "must be between 1 and 150"
-        if not 0.0 < self.fill <= 1.0:
-            return "fill", "must be in (0, 1]"
-        if not 1 <= self.spp <= 4096:
-            return "spp", "must be between 1 and 4096"
-        if not -89.0 <= self.pitch_range_deg[0] <= self.pitch_range_deg[1] <= 89.0:
+        if self.pitch_range_deg[0] > self.pitch_range_deg[1]:
             return "pitch_range_deg", "must be [low, high] with -89 <= low <= high <= 89"
         bad = sorted(set(self.aovs) - set(KNOWN_AOVS))
         if bad:
@@ -55,18 +63,14 @@ class RenderSettings:
             return "aovs", "lists an AOV twice"
         if self.backend not in ("mitsuba", "pyrender"):
             return "backend", "must be 'mitsuba' or 'pyrender'"
-        if self.integrator not in ("direct", "path"):
-            return "integrator", "must be 'direct' or 'path'"
-        if not 1 <= self.max_depth <= 64:
-            return "max_depth", "must be between 1 and 64"
+        if self.integrator not in ("baked_sky", "direct", "path"):
+            return "integrator", "must be 'baked_sky', 'direct' or 'path'"
         if self.pixel_filter not in ("box", "gaussian"):
             return "pixel_filter", "must be 'box' or 'gaussian'"
         if self.variant not in ("auto", "llvm_ad_rgb", "cuda_ad_rgb"):
             return "variant", "must be 'auto', 'llvm_ad_rgb' or 'cuda_ad_rgb'"
         if self.image_format not in ("png", "jpeg"):
             return "image_format", "must be 'png' or 'jpeg'"
-        if not 1 <= self.jpeg_quality <= 100:
-            return "jpeg_quality", "must be between 1 and 100"
         if self.exr_compression not in ("zip", "zips", "piz", "rle", "none"):
             return "exr_compression", "must be one of zip, zips, piz, rle, none"
         return None
@@ -97,35 +101,24 @@ class VariationSettings:
     point_lights: int = 0  # optional extra point lights, placed in front of the subject per view
     point_light_intensity: tuple[float, float] = (0.1, 0.4)  # each point light's share of the key light
 
+    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {
+        "albedo_variants": (1, 64),
+        "brightness": (0.0, 4.0),
+        "saturation": (0.0, 4.0),
+        "hue_shift_deg": (-180.0, 180.0),
+        "garment_hue_shift_deg": (-180.0, 180.0),
+        "garment_saturation": (0.0, 4.0),
+        "light_yaw_jitter_deg": (0.0, 180.0),
+        "light_elevation_deg": (-90.0, 90.0),
+        "light_ambient": (0.0, 1.0),
+        "light_tint": (0.0, 0.99),  # 1 - tint scales a colour channel: it must stay above 0
+        "light_intensity": (0.0, 10.0),
+        "point_lights": (0, 16),
+        "point_light_intensity": (0.0, 10.0),
+    }
+
     def validate(self) -> tuple[str, str] | None:
-        if self.albedo_variants < 1:
-            return "albedo_variants", "must be at least 1"
-        for key in (
-            "brightness",
-            "saturation",
-            "garment_saturation",
-            "light_intensity",
-            "point_light_intensity",
-        ):
-            lo, hi = getattr(self, key)
-            if not 0.0 <= lo <= hi:
-                return key, "must be [low, high] with 0 <= low <= high"
-        if self.brightness[1] > 4.0:
-            return "brightness", "must stay at most 4"
-        for key in ("hue_shift_deg", "garment_hue_shift_deg"):
-            lo, hi = getattr(self, key)
-            if not -180.0 <= lo <= hi <= 180.0:
-                return key, "must be [low, high] within [-180, 180]"
-        if not 0.0 <= self.light_yaw_jitter_deg <= 180.0:
-            return "light_yaw_jitter_deg", "must be between 0 and 180"
-        lo, hi = self.light_elevation_deg
-        if not -90.0 <= lo <= hi <= 90.0:
-            return "light_elevation_deg", "must be [low, high] within [-90, 90]"
-        lo, hi = self.light_ambient
-        if not 0.0 <= lo <= hi <= 1.0:
-            return "light_ambient", "must be [low, high] within [0, 1]"
-        if not 0.0 <= self.light_tint < 1.0:
-            return "light_tint", "must be in [0, 1)"
-        if not 0 <= self.point_lights <= 16:
-            return "point_lights", "must be between 0 and 16"
+        for key, value in vars(self).items():
+            if isinstance(value, tuple) and value[0] > value[1]:
+                return key, "must be [low, high] with low <= high"
         return None

@@ -9,6 +9,7 @@ Times, host names and process ids go to the run log beside the folder, never int
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import fcntl
 import json
 import os
@@ -22,10 +23,13 @@ from datagen.errors import ConfigError, InputError, OutputError
 from datagen.fit.perturb import check_perturb_joints
 from datagen.recipe import Recipe, load_recipe
 from datagen.run.executor import Executor, LocalPoolExecutor
-from datagen.run.worker import SubjectStatus, SubjectTask, bake_subject
+from datagen.run.subject_loop import SubjectStatus, crash_status
+from datagen.run.worker import SubjectTask, bake_subject
 from datagen.shards import encode, layout
-from datagen.shards.atomic import remove_stale_temporaries
+from datagen.shards.atomic import check_output_folder, remove_stale_temporaries
 from datagen.shards.manifest import build_manifest, shard_entry, write_manifest
+from datagen.shards.verify import file_sha256
+from datagen.subjects.prepare import SubjectOptions
 
 
 @dataclass
@@ -37,12 +41,21 @@ class BakeResult:
     skipped: int  # already baked (resumed)
     baked: int
     failures: dict[str, str] = field(default_factory=dict)
+    damaged: list[str] = field(default_factory=list)  # kept shards that failed their check, baked again
 
 
 @dataclass(frozen=True)
 class BakePlan:
     total: int
     done: int  # subjects whose shard is already complete
+    damaged: tuple[str, ...] = ()  # subjects whose kept shard failed its check: baked again
+
+    def damaged_note(self) -> str:
+        """One line for the terminal ('' when every kept shard passed its check)."""
+        if not self.damaged:
+            return ""
+        return (f"{len(self.damaged)} kept shards failed their check and are baked again (why: the run log): "
+                f"{', '.join(self.damaged)}")
 
 
 def default_log_path(out: Path) -> Path:
@@ -71,10 +84,15 @@ def bake(
     log_path: str | Path | None = None,
     on_plan: Callable[[BakePlan], None] | None = None,
     on_status: Callable[[SubjectStatus], None] | None = None,
+    subject_options: SubjectOptions | None = None,
 ) -> BakeResult:
+    """subject_options: how subjects are loaded (body-model file, fit folder, tolerances); they travel in
+    every task, so they mean the same on pool and Dask workers."""
     from datagen.subjects.load import discover
 
     recipe = bake_recipe(recipe)
+    subject_options = subject_options or SubjectOptions()
+    subject_options.check_paths()
     dataset = Path(dataset)
     refs = discover(dataset)
     ids = [r.id for r in refs]
@@ -83,18 +101,19 @@ def bake(
         raise InputError(f"two subjects share the id {duplicate!r}; shard names must be unique", dataset)
     out = Path(out)
     log = Path(log_path) if log_path is not None else default_log_path(out)
-    with _output_folder(out) as lock:
+    with _output_folder(out):
         remove_stale_temporaries(out)
-        try:
-            done = {r.id for r in refs if _is_complete(out, r.id, recipe)}
-        except ConfigError:
-            lock.release()  # a refused resume leaves the finished folder as it was (no stray lock file)
-            raise
+        kept = {r.id: _kept_shard_problem(out, r.id, recipe) for r in refs if layout.index_path(out, r.id).is_file()}
+        done = {sid for sid, problem in kept.items() if problem is None}
+        damaged = {sid: problem for sid, problem in kept.items() if problem is not None}
+        for sid in damaged:
+            _discard_shard(out, sid)  # not trusted: baked again like a missing one
         todo = [r for r in refs if r.id not in done]
         if on_plan is not None:
-            on_plan(BakePlan(total=len(refs), done=len(done)))
+            on_plan(BakePlan(total=len(refs), done=len(done), damaged=tuple(sorted(damaged))))
         root = str(dataset.resolve() if dataset.is_dir() else dataset.resolve().parent)
-        tasks = [SubjectTask(r.id, str(r.path.resolve()), str(out.resolve()), recipe, root) for r in todo]
+        tasks = [SubjectTask(r.id, str(r.path.resolve()), str(out.resolve()), recipe, root, subject_options)
+                 for r in todo]
         failures: dict[str, str] = {}
         with _run_log(log) as write_log:
             write_log(
@@ -107,12 +126,14 @@ def bake(
                     "already_done": len(done),
                 }
             )
+            for sid, problem in sorted(damaged.items()):
+                write_log({"event": "damaged", "subject_id": sid, "problem": problem})
             pool = executor
             if pool is None:
                 recycle = recipe.bake.recycle_after if max_tasks_per_child is None else max_tasks_per_child
-                pool = LocalPoolExecutor(workers, recycle or None)
+                pool = LocalPoolExecutor(workers, recycle or None, with_attempts=with_attempts)
             with pool:
-                for status in pool.map(bake_subject, tasks, on_crash=_crash_status):
+                for status in pool.map(bake_subject, tasks, on_crash=crash_status):
                     write_log({"event": "subject", **status.__dict__})
                     if on_status is not None:
                         on_status(status)
@@ -129,63 +150,90 @@ def bake(
             except OSError as e:
                 raise OutputError(f"cannot write the manifest ({e.strerror or e})", out) from None
             write_log({"event": "end", "baked": len(todo) - len(failures), "failed": len(failures)})
-        lock.release()
-    return BakeResult(out, manifest_path, log, len(refs), len(done), len(todo) - len(failures), failures)
-
-
-def _crash_status(task: SubjectTask, error: BaseException) -> SubjectStatus:
-    return SubjectStatus(
-        task.subject_id, "failed", f"the worker process died ({type(error).__name__}: {error})"
+    return BakeResult(
+        out, manifest_path, log, len(refs), len(done), len(todo) - len(failures), failures, sorted(damaged)
     )
+
+
+def with_attempts(status: SubjectStatus, attempts: int) -> SubjectStatus:
+    """The status with the number of runs it took (an executor reruns a subject whose worker died)."""
+    return dataclasses.replace(status, attempts=attempts)
 
 
 def _read_index(out: Path, subject_id: str) -> dict:
     return encode.decode_json(layout.index_path(out, subject_id).read_bytes())
 
 
-def _is_complete(out: Path, subject_id: str, recipe: Recipe) -> bool:
-    """A shard counts as done when its index (written last) exists and matches the tar's size."""
+def _kept_shard_problem(out: Path, subject_id: str, recipe: Recipe) -> str | None:
+    """Why the shard of a subject with an index (written last) cannot be kept, or None: the index parses and
+    the tar has its size and SHA-256. Only the full hash catches a flipped byte: a same-size tar passes every
+    cheaper check, and hashing reads a tar at disk speed (docs/shards.md)."""
     index_file = layout.index_path(out, subject_id)
-    if not index_file.is_file():
-        return False
     try:
         index = encode.decode_json(index_file.read_bytes())
     except ValueError:
-        return False  # not ours to trust: bake it again (the write replaces it atomically)
+        return "its index is not valid JSON"
+    if not isinstance(index, dict):
+        return "its index is not a JSON object"
     if index.get("recipe_digest") != recipe.digest():
         raise ConfigError(
             f"was baked with another recipe (digest {str(index.get('recipe_digest'))[:12]}, this one "
             f"{recipe.digest()[:12]}); bake into a new --out folder",
             index_file,
         )
-    shard = out / index["shard"]
-    return shard.is_file() and shard.stat().st_size == index["bytes"]
+    shard = out / str(index.get("shard"))
+    if not shard.is_file():
+        return f"{shard.name} is missing"
+    if shard.stat().st_size != index.get("bytes"):
+        return f"{shard.name} is {shard.stat().st_size} bytes, its index says {index.get('bytes')}"
+    if file_sha256(shard) != index.get("sha256"):
+        return f"{shard.name} does not match the SHA-256 in its index"
+    return None
 
 
-class _Lock:
-    def __init__(self, path: Path, fd: int):
-        self.path, self.fd = path, fd
-
-    def release(self) -> None:
-        with contextlib.suppress(FileNotFoundError):
-            self.path.unlink()  # a finished folder holds shards and the manifest only
+def _discard_shard(out: Path, subject_id: str) -> None:
+    """Index first: a kill in between leaves a tar without its completion marker, which counts as not baked."""
+    for path in (layout.index_path(out, subject_id), layout.shard_path(out, subject_id)):
+        path.unlink(missing_ok=True)
 
 
 @contextlib.contextmanager
 def _output_folder(out: Path):
-    """Create the folder and hold its bake lock (released by the kernel even after a kill -9)."""
+    """Create the folder and hold its bake lock while the bake runs (the kernel releases it even after a
+    kill -9). The lock file goes on any exit, so a finished or refused folder holds shards and the manifest only."""
+    check_output_folder(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
-        fd = os.open(out / layout.LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
     except OSError as e:
         raise OutputError(f"cannot write the output folder ({e.strerror or e})", out) from None
+    path = out / layout.LOCK_NAME
+    fd = _locked(path)
     try:
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            path.unlink()  # before the close: a bake that opened it meanwhile sees that and takes a new one
+        os.close(fd)
+
+
+def _locked(path: Path) -> int:
+    """An fd holding the flock of `path`; retried when the file was unlinked by the bake that held it."""
+    while True:
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as e:
+            raise OutputError(f"cannot write the output folder ({e.strerror or e})", path.parent) from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            raise OutputError("another bake is writing to this folder", out) from None
-        yield _Lock(out / layout.LOCK_NAME, fd)
-    finally:
+            os.close(fd)
+            raise OutputError("another bake is writing to this folder", path.parent) from None
+        try:
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            return fd
         os.close(fd)
 
 

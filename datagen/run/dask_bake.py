@@ -7,15 +7,16 @@ so the folder is byte-identical to the local engine's for the same inputs, recip
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 from pathlib import Path
 
 from datagen.recipe import Recipe
-from datagen.run.bake import BakePlan, BakeResult, bake, bake_recipe
+from datagen.run.bake import BakePlan, BakeResult, bake, bake_recipe, with_attempts
 from datagen.run.dask_cluster import ClusterInfo, check_workers, open_client
 from datagen.run.dask_executor import DaskExecutor
-from datagen.run.worker import SubjectStatus, SubjectTask
+from datagen.run.subject_loop import SubjectStatus
+from datagen.run.worker import SubjectTask
+from datagen.subjects.prepare import SubjectOptions
 
 GPU_RESOURCE = {"GPU": 1}  # what a task asks for with gpu=True; workers offer it with `--resources GPU=N`
 
@@ -36,18 +37,22 @@ def bake_on_dask(
     on_submit: Callable[[SubjectTask, int], None] | None = None,
     on_retry: Callable[[SubjectTask, BaseException, int], None] | None = None,
     on_status: Callable[[SubjectStatus], None] | None = None,
+    subject_options: SubjectOptions | None = None,
 ) -> BakeResult:
     """Bake on the cluster at `scheduler`, or on a loopback LocalCluster of `workers` processes.
     `retries` / `recycle_after` default to the recipe's [bake] settings; `gpu` makes every task ask for
-    one GPU resource (a subject per GPU)."""
+    one GPU resource (a subject per GPU). `subject_options` travel in every task: a model file named there
+    must exist at the same path on every worker (checked), else each worker reads $DATAGEN_SMPLX_MODEL."""
     recipe = bake_recipe(recipe)  # checked before a cluster starts
+    subject_options = subject_options or SubjectOptions()
+    subject_options.check_paths()
     retries = recipe.bake.retries if retries is None else retries
     recycle_after = recipe.bake.recycle_after if recycle_after is None else recycle_after
     resources = dict(GPU_RESOURCE) if gpu else None
     dataset, out = Path(dataset), Path(out)
     dataset_root = dataset.resolve() if dataset.is_dir() else dataset.resolve().parent
     with open_client(scheduler, workers, resources) as (client, info):
-        check_workers(client, dataset_root, out.resolve())
+        check_workers(client, dataset_root, out.resolve(), subject_options.named_paths())
         if on_cluster is not None:
             on_cluster(info)
         executor = DaskExecutor(
@@ -57,12 +62,9 @@ def bake_on_dask(
             resources=resources,
             on_submit=on_submit,
             on_retry=on_retry,
-            with_attempts=_with_attempts,
+            with_attempts=with_attempts,
         )
         return bake(
-            dataset, recipe, out, executor=executor, log_path=log_path, on_plan=on_plan, on_status=on_status
+            dataset, recipe, out, executor=executor, log_path=log_path, on_plan=on_plan, on_status=on_status,
+            subject_options=subject_options,
         )
-
-
-def _with_attempts(status: SubjectStatus, attempts: int) -> SubjectStatus:
-    return dataclasses.replace(status, attempts=attempts)

@@ -117,10 +117,12 @@ def _allowed_failures(dask_scheduler) -> int:
     return int(dask_scheduler.allowed_failures)
 
 
-def check_workers(client: Client, dataset_root: Path, out: Path) -> None:
+def check_workers(client: Client, dataset_root: Path, out: Path, paths: dict[str, str] | None = None) -> None:
     """Every connected worker must see the dataset and the same output folder (not a node-local copy of
-    its path) and run the package versions this client records in the manifest. Workers that join later
-    are not checked; docs/scale-out.md says to start them from the same environment."""
+    its path), every one of `paths` (option -> path, e.g. the --smplx-model file) and run the package
+    versions this client records in the manifest. Workers that join later are not checked;
+    docs/scale-out.md says to start them from the same environment."""
+    paths = dict(paths or {})
     token = secrets.token_hex(8)
     probe = out.parent / f".{out.name}.probe-{token}"  # beside the folder: `diff -r` never sees it
     try:
@@ -129,7 +131,7 @@ def check_workers(client: Client, dataset_root: Path, out: Path) -> None:
     except OSError as e:
         raise OutputError(f"cannot write the output folder ({e.strerror or e})", out) from None
     try:
-        seen = client.run(_look, str(dataset_root), str(probe))
+        seen = client.run(_look, str(dataset_root), str(probe), sorted(paths.values()))
     except Exception as e:  # e.g. ModuleNotFoundError: the workers' environment lacks this project
         raise ClusterError(
             f"the Dask workers cannot run datagen ({type(e).__name__}: {e}); start them from this environment"
@@ -137,10 +139,17 @@ def check_workers(client: Client, dataset_root: Path, out: Path) -> None:
     finally:
         probe.unlink()
     versions = package_versions()
-    for address, (dataset_ok, probe_text, worker_versions) in sorted(seen.items()):
+    for address, (dataset_ok, probe_text, worker_versions, missing) in sorted(seen.items()):
         if not dataset_ok:
             raise ClusterError(
                 f"worker {address} cannot see the dataset folder (mount it at the same path)", dataset_root
+            )
+        if missing:
+            option = next(name for name, value in sorted(paths.items()) if value == missing[0])
+            raise ClusterError(
+                f"worker {address} cannot see the {option} path (put it at the same path on every worker, "
+                "or leave the option out and set DATAGEN_SMPLX_MODEL in the workers' environment)",
+                missing[0],
             )
         if probe_text != token:
             raise ClusterError(
@@ -157,8 +166,9 @@ def check_workers(client: Client, dataset_root: Path, out: Path) -> None:
             )
 
 
-def _look(dataset_root: str, probe: str) -> tuple[bool, str | None, dict[str, str]]:
+def _look(dataset_root: str, probe: str, paths: list[str]) -> tuple[bool, str | None, dict[str, str], list[str]]:
     text = None
     with contextlib.suppress(OSError):
         text = Path(probe).read_text()
-    return os.path.isdir(dataset_root), text, package_versions()
+    missing = [p for p in paths if not os.path.exists(p)]
+    return os.path.isdir(dataset_root), text, package_versions(), missing

@@ -111,6 +111,8 @@ class LiveProgress:
         self._progress.update(self._bar, total=self.tally.total)
         if plan.done:
             self.print(f"{plan.done} of {plan.total} subjects already done")
+        if plan.damaged:
+            self.print(plan.damaged_note())
         self._refresh()
 
     def submitted(self, task, attempt: int) -> None:

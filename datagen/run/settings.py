@@ -8,6 +8,7 @@ one run of an existing folder, use the `datagen bake` options (`--retries`, `--m
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 
 @dataclass(frozen=True)
@@ -21,9 +22,4 @@ class BakeSettings:
     # long-lived renderer processes grow in memory. Both engines.
     recycle_after: int = 8
 
-    def validate(self) -> tuple[str, str] | None:
-        if self.retries < 0:
-            return "retries", "must be 0 or more"
-        if self.recycle_after < 0:
-            return "recycle_after", "must be 0 (never) or more"
-        return None
+    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {"retries": (0, 100), "recycle_after": (0, 1_000_000)}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 # Perturbed-fit copy c draws from seed stream PERTURB_STREAM + c (datagen.sample.seeding), so the sample sets'
 # streams 0..sample_sets-1 must stay below it.
@@ -18,17 +19,22 @@ class SampleSettings:
     bbox_padding_rel: float = 0.05  # bounding-box padding, as a fraction of the body height
     sample_sets: int = 1  # independent sets per subject, so training sees fresh points (<= PERTURB_STREAM)
 
+    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {
+        "surface_points": (1, 5_000_000),
+        "occupancy_points": (1, 5_000_000),
+        "uniform_fraction": (0.0, 1.0),
+        "sigma_rel": (0.0001, 0.49),
+        "bbox_padding_rel": (0.0, 0.99),
+        "sample_sets": (1, PERTURB_STREAM),
+    }
+    # Points of all sets of one subject, held in memory together: sampling peaked at 0.4 kB a point (1M points
+    # of a test subject: +390 MB), so this cap is about 4 GB.
+    MAX_POINTS = 10_000_000
+
     def validate(self) -> tuple[str, str] | None:
-        if self.surface_points < 1:
-            return "surface_points", "must be at least 1"
-        if self.occupancy_points < 1:
-            return "occupancy_points", "must be at least 1"
-        if not 0.0 <= self.uniform_fraction <= 1.0:
-            return "uniform_fraction", "must be in [0, 1]"
-        if not 0.0 < self.sigma_rel < 0.5:
-            return "sigma_rel", "must be in (0, 0.5)"
-        if not 0.0 <= self.bbox_padding_rel < 1.0:
-            return "bbox_padding_rel", "must be in [0, 1)"
-        if not 1 <= self.sample_sets <= PERTURB_STREAM:
-            return "sample_sets", f"must be in [1, {PERTURB_STREAM}]"
+        points = self.sample_sets * (self.surface_points + self.occupancy_points)
+        if points > self.MAX_POINTS:
+            return "sample_sets", (
+                f"x (surface_points + occupancy_points) is {points:,} points per subject; at most {self.MAX_POINTS:,}"
+            )
         return None

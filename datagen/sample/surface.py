@@ -4,14 +4,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import igl
 import numpy as np
 
 from datagen.errors import InputError
 
-# Where a surface normal comes from; recorded in every shard's metadata.
-NORMALS_FROM_SCAN = "interpolated scan vertex normals (from the source file)"
-NORMALS_COMPUTED = "interpolated angle-weighted vertex normals (computed; the source had none)"
+# The scan's vertex normals (welded across seams, the source's own where it has them): one definition for
+# the sampler and the renderers, re-exported here for the sampler's callers.
+from datagen.subjects.normals import (  # noqa: F401
+    NORMALS_COMPUTED,
+    NORMALS_FROM_SCAN,
+    NORMALS_MIXED,
+    vertex_normals,
+)
 
 
 @dataclass(frozen=True)
@@ -19,18 +23,6 @@ class SurfaceSamples:
     points: np.ndarray  # (N, 3) float64
     normals: np.ndarray  # (N, 3) float64, unit
     face_index: np.ndarray  # (N,) int64, the face each point lies on
-
-
-def vertex_normals(
-    vertices: np.ndarray, faces: np.ndarray, given: np.ndarray | None
-) -> tuple[np.ndarray, str]:
-    """The scan's own vertex normals where it has them, else angle-weighted ones; plus which it was."""
-    if given is not None and len(given) == len(vertices):
-        return np.asarray(given, dtype=np.float64), NORMALS_FROM_SCAN
-    v = np.ascontiguousarray(vertices, dtype=np.float64)
-    f = np.ascontiguousarray(faces, dtype=np.int64)
-    weighting = igl.PER_VERTEX_NORMALS_WEIGHTING_TYPE_ANGLE
-    return np.asarray(igl.per_vertex_normals(v, f, weighting), dtype=np.float64), NORMALS_COMPUTED
 
 
 def face_areas_and_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

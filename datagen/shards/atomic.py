@@ -15,6 +15,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import BinaryIO
 
+from datagen.errors import OutputError
+
 TEMP_MARK = ".tmp-"
 
 
@@ -25,6 +27,13 @@ def temporary_name(path: Path) -> Path:
 
 def is_temporary(path: Path) -> bool:
     return path.name.startswith(".") and TEMP_MARK in path.name
+
+
+def check_output_folder(folder: Path, option: str = "--out") -> Path:
+    """An output folder whose path is an existing file: say so in words, not as "(File exists)"."""
+    if folder.exists() and not folder.is_dir():
+        raise OutputError(f"is a file; {option} needs a folder (a new one, or one this command wrote)", folder)
+    return folder
 
 
 def fsync_directory(folder: Path) -> None:

@@ -20,10 +20,9 @@ SHARDS/
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
-from datagen.errors import InputError
+from datagen.subjects.ids import check_subject_id as check_subject_id  # the one rule (`inspect` uses it too)
 
 SHARD_FORMAT = "datagen-shard/1"
 MANIFEST_FORMAT = "datagen-shards/1"
@@ -31,16 +30,6 @@ MANIFEST_NAME = "manifest.json"
 LOCK_NAME = ".bake.lock"
 SHARD_SUFFIX = ".tar"
 INDEX_SUFFIX = ".index.json"
-_SAFE_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
-
-
-def check_subject_id(subject_id: str) -> str:
-    """Ids become file names: letters, digits, '.', '_' and '-' only, at most 100 characters."""
-    if not _SAFE_ID.match(subject_id):
-        raise InputError(f"subject id {subject_id!r} cannot be a file name (use letters, digits, . _ -)")
-    return subject_id
-
-
 def shard_path(folder: Path, subject_id: str) -> Path:
     return folder / f"{subject_id}{SHARD_SUFFIX}"
 

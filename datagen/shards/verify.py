@@ -57,11 +57,22 @@ def verify_shards(root: str | Path) -> VerifyReport:
     if totals.get("records") != sum(e["records"] for e in manifest.get("shards", [])):
         report.problems.append(f"{manifest_file}: total record count does not match the shards listed")
     for p in sorted(root.iterdir()):
-        if is_temporary(p):
-            report.problems.append(f"{p}: leftover temporary file from an interrupted write")
-        elif p.name.endswith((layout.SHARD_SUFFIX, layout.INDEX_SUFFIX)) and p.name not in listed:
-            report.problems.append(f"{p}: not listed in {layout.MANIFEST_NAME}")
+        if p.name == layout.MANIFEST_NAME or p.name in listed:
+            continue
+        report.problems.append(f"{p}: {_stray(p)}")
     return report
+
+
+def _stray(path: Path) -> str:
+    """Why a name in a finished shard folder (which holds the manifest and its listed shards only) is wrong."""
+    if is_temporary(path):
+        return "leftover temporary file from an interrupted write"
+    if path.name == layout.LOCK_NAME:
+        return "a bake's lock: a bake is running here, or one was killed (rerun it to finish)"
+    if path.name.endswith((layout.SHARD_SUFFIX, layout.INDEX_SUFFIX)):
+        return f"not listed in {layout.MANIFEST_NAME}"
+    kind = "folder" if path.is_dir() else "file"
+    return f"stray {kind}: a shard folder holds {layout.MANIFEST_NAME} and the shards it lists only"
 
 
 def _verify_shard(root: Path, entry: dict, report: VerifyReport) -> None:

@@ -3,9 +3,11 @@ bounding-box middle. A subject moves there by one similarity transform, stored a
 
 Units and up axis come from the manifest when it declares them, else they are guessed from the scan:
 up is whichever of y and z the scan is longer along (x is up in no convention we meet), and the unit is
-the one that makes the scan's height closest to a person's. Before a subject is used, its body fit must
-agree with its scan (median body-to-scan distance and height ratio); a misaligned fit, a known THUman2.0
-failure, is an InputError with the figures rather than a silently wrong sample.
+the one that makes the scan's height closest to a person's. Declared and guessed values pass the same
+checks: the height must be a person's, and the body fit must stand upright along the chosen up axis (a wrong
+up axis lays it down). Before a subject is used, its body fit must also agree with its scan (median
+body-to-scan distance and height ratio); a misaligned fit, a known THUman2.0 failure, is an InputError with
+the figures rather than a silently wrong sample.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import numpy as np
 
 from datagen.errors import InputError
 from datagen.subjects.anny_body import ANNY_TO_YUP
-from datagen.subjects.record import Subject, invert_similarity
+from datagen.subjects.record import BodyFit, Subject, invert_similarity
 
 UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 # The common z-up convention (z up, facing -y; ANNY's too) -> y up, facing +z: (x, y, z) -> (x, z, -y).
@@ -29,6 +31,14 @@ PLAUSIBLE_HEIGHT_M = (0.2, 3.0)
 DEFAULT_FIT_TOLERANCE_M = 0.05  # median body-vertex-to-scan distance
 DEFAULT_HEIGHT_TOLERANCE = 0.15  # body height / scan height must lie within 1 -+ this
 _FIT_SAMPLES = 3000  # body vertices measured (evenly strided); the median is stable long before all 10k
+# Joints that say which way a model's body stands: (head, left foot, right foot) rows of BodyFit.joints.
+UP_JOINTS = {"smplx": (15, 7, 8), "smpl": (15, 7, 8), "anny": (103, 6, 26)}
+# The feet-to-head line of an upright body is within ~75 deg of up (sitting with the legs stretched out is
+# about 45 deg; a wrong up axis puts it near 90 deg, an upside-down file near 180).
+MIN_UPRIGHT_COSINE = 0.25
+# Without joints: a body this many times longer along a horizontal axis than along up lies down
+# (arm span is about a person's height; a standing person on a wrong up axis is 2-6 times longer across).
+MAX_LYING_RATIO = 1.5
 
 
 @dataclass(frozen=True)
@@ -83,11 +93,67 @@ def choose_frame(subject: Subject, units: str | None = None, up: str | None = No
         raise InputError(f"units '{units}' are not one of {', '.join(UNIT_SCALE)}",
                          subject.provenance.get("manifest", scan_path))
     height_m = height * UNIT_SCALE[units]
-    low, high = PLAUSIBLE_HEIGHT_M
-    if units_guessed and not low <= height_m <= high:
-        raise InputError(f"scan is {height:.4g} units tall along {up}, not a person's height in m, cm or mm; "
-                         "declare units (and up) in subject.toml", scan_path)
+    if not _plausible_height(height_m):
+        if units_guessed:
+            raise InputError(f"scan is {height:.4g} units tall along {up}, not a person's height in m, cm or mm; "
+                             "declare units (and up) in subject.toml", scan_path)
+        likely = guess_units(height)
+        advice = (f"the scan looks like {likely}; fix `units`" if _plausible_height(height * UNIT_SCALE[likely])
+                  else "no unit gives a person's height; check `units` and `up`")
+        raise InputError(f"declared units '{units}' give a {height_m:.4g} m tall scan (along {up}); {advice} "
+                         "in subject.toml", subject.provenance.get("manifest", scan_path))
     return FrameChoice(units, units_guessed, up, up_guessed, height_m)
+
+
+def _plausible_height(height_m: float) -> bool:
+    low, high = PLAUSIBLE_HEIGHT_M
+    return low <= height_m <= high
+
+
+def body_up_direction(body: BodyFit) -> np.ndarray | None:
+    """The unit vector from the feet to the head, where the body's model names those joints (else None)."""
+    rows = UP_JOINTS.get(body.model)
+    if rows is None or len(body.joints) <= max(rows):
+        return None
+    head, left, right = body.joints[list(rows)]
+    direction = head - 0.5 * (left + right)
+    length = float(np.linalg.norm(direction))
+    return direction / length if length > 0 else None
+
+
+def check_upright(canonical: Subject, frame: FrameChoice) -> None:
+    """InputError unless the body fit stands along +y, i.e. the up axis (declared or guessed) is right.
+
+    A model fit's feet-to-head line must point up; a mesh fit (no joints) must not be much longer along a
+    horizontal axis than along up.
+    """
+    body = canonical.body
+    direction = body_up_direction(body)
+    extent = np.ptp(body.vertices, axis=0)
+    upside_down = False
+    if direction is not None:
+        if direction[1] >= MIN_UPRIGHT_COSINE:
+            return
+        upside_down = direction[1] <= -MIN_UPRIGHT_COSINE
+        lies_along = int(np.argmax(np.abs(direction[[0, 2]]))) * 2  # canonical x (0) or z (2)
+        angle = math.degrees(math.acos(float(np.clip(direction[1], -1.0, 1.0))))
+        figure = f"its feet-to-head line is {angle:.0f} deg from {frame.up}"
+    else:
+        lies_along = 0 if extent[0] >= extent[2] else 2
+        if extent[lies_along] <= MAX_LYING_RATIO * extent[1]:
+            return
+        figure = f"it is {extent[1]:.2f} m along {frame.up} but {extent[lies_along]:.2f} m across"
+    # Canonical z is where the other candidate axis (z for a y-up choice, y for z-up) lands.
+    other = "z" if frame.up == "y" else "y"
+    advice = f"the scan looks {other}-up" if lies_along == 2 and not upside_down else \
+        "neither y nor z stands it upright"
+    how = "upside down" if upside_down else "lying down"
+    body_path = canonical.provenance.get("body", canonical.id)
+    if frame.up_guessed:
+        raise InputError(f"body fit is {how} with up '{frame.up}' (guessed: {figure}); {advice}; "
+                         "declare `up` in subject.toml", body_path)
+    raise InputError(f"declared up '{frame.up}' puts the body fit {how} ({figure}); {advice}; "
+                     "fix `up` in subject.toml", canonical.provenance.get("manifest", body_path))
 
 
 def canonical_transform(subject: Subject, frame: FrameChoice) -> np.ndarray:
@@ -141,6 +207,7 @@ def to_canonical(
     """The subject in the canonical frame, its fit checked; provenance records the units, up axis and figures."""
     frame = choose_frame(subject, units, up)
     out = subject.transformed(canonical_transform(subject, frame), "canonical")
+    check_upright(out, frame)
     agreement = fit_agreement(out.scan.vertices, out.scan.faces, out.body.vertices)
     check_fit(agreement, subject.provenance.get("body", subject.id), fit_tolerance, height_tolerance)
     provenance = dict(subject.provenance)

@@ -1,8 +1,9 @@
-"""The generic layout (docs/layout: `{id}/subject.toml` + scan + body): any dataset described without code.
+"""The generic layout (docs/layouts.md: `{id}/subject.toml` + scan + body): any dataset described without code.
 
 subject.toml (or subject.json with the same keys) names the scan mesh, its texture/regions, and the body
 fit: ANNY or SMPL-X/SMPL parameters (evaluated with the model) or a plain mesh. Paths are relative to the
-manifest. Unknown keys are errors naming the key. A bare scan file with a body beside it
+manifest and must stay inside the dataset folder (confine.py; `body.model_file` excepted: the model is not
+dataset input). Unknown keys are errors naming the key. A bare scan file with a body beside it
 (`body.ply|obj|glb|npz` or `{stem}_body.*`) is read through the same code with an implied manifest.
 """
 
@@ -17,6 +18,7 @@ import numpy as np
 
 from datagen.errors import InputError
 from datagen.subjects import anny_body, smplx_fit
+from datagen.subjects.confine import Confinement, dataset_root
 from datagen.subjects.meshio import MESH_SUFFIXES, read_label_image, read_mesh_geometry, read_scan
 from datagen.subjects.record import BodyFit, Subject
 from datagen.subjects.validate import validate_subject
@@ -48,10 +50,22 @@ class Manifest:
     extra: dict[str, str] = field(default_factory=dict)
 
 
-def read_manifest(path: str | Path) -> Manifest:
+def _folder_id(declared: str | None, path: Path) -> str:
+    """Datasets name a subject (and its shard) by its folder, as discovery does; a manifest `id` must agree."""
+    folder = path.parent.name
+    if declared and declared != folder:
+        raise InputError(f"id '{declared}' differs from the subject's folder name '{folder}' (subjects are named "
+                         "by their folder: rename the folder or fix the id)", path)
+    return folder
+
+
+def read_manifest(path: str | Path, confine: Confinement | None = None) -> Manifest:
+    """The manifest at `path`; its files must lie under `confine` (default: the manifest's folder)."""
     path = Path(path)
     if not path.is_file():
         raise InputError("subject manifest not found", path)
+    confine = confine or Confinement.under(dataset_root(path))
+    confine.check(path, "subject manifest")
     try:
         text = path.read_text()
         table = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
@@ -76,13 +90,15 @@ def read_manifest(path: str | Path) -> Manifest:
     if up is not None and up not in ("y", "z"):
         raise InputError(f"up '{up}' is not 'y' or 'z'", path)
 
-    def relative(section: dict, key: str, prefix: str) -> Path | None:
+    def relative(section: dict, key: str, prefix: str, confined: bool = True) -> Path | None:
         value = _string(section, key, prefix, path)
-        return None if value is None else path.parent / value
+        if value is None:
+            return None
+        return confine.check(path.parent / value, f"{prefix}.{key}", path, value) if confined else path.parent / value
 
     manifest = Manifest(
         path=path,
-        id=_string(table, "id", "", path) or path.parent.name,
+        id=_folder_id(_string(table, "id", "", path), path),
         units=units,
         up=up,
         scan_mesh=relative(scan, "mesh", "scan") or _missing("scan.mesh", path),
@@ -91,7 +107,7 @@ def read_manifest(path: str | Path) -> Manifest:
         body_model=model,
         body_params=relative(body, "params", "body"),
         body_mesh=relative(body, "mesh", "body"),
-        body_model_file=relative(body, "model_file", "body"),
+        body_model_file=relative(body, "model_file", "body", confined=False),
         extra={str(k): str(v) for k, v in extra.items()},
     )
     if model == "mesh" and manifest.body_mesh is None:
@@ -99,19 +115,25 @@ def read_manifest(path: str | Path) -> Manifest:
     if model == "mesh" and manifest.body_params is not None:
         raise InputError("body.params is not used with body.model = 'mesh' (remove it or name the model)", path)
     if model != "mesh" and manifest.body_params is None:
-        raise InputError(f"body.model = '{model}' needs body.params", path)
+        raise InputError(f"body.model = '{model}' needs body.params (its parameter file); for a body given only "
+                         "as a mesh use body.model = 'mesh' with body.mesh", path)
     return manifest
 
 
-def implied_manifest(scan_path: Path) -> Manifest:
+def implied_manifest(scan_path: Path, confine: Confinement | None = None) -> Manifest:
     """The manifest of a bare scan file: its body is the `body.*` / `{stem}_body.*` file beside it."""
     folder, stem = scan_path.parent, scan_path.stem
+    confine = confine or Confinement.under(dataset_root(scan_path))
+    confine.check(scan_path, "scan mesh")
     names = [f"{stem}_body", "body"]
     params = next((folder / f"{n}.npz" for n in names if (folder / f"{n}.npz").is_file()), None)
     mesh = next((folder / f"{n}{s}" for n in names for s in MESH_SUFFIXES if (folder / f"{n}{s}").is_file()), None)
     if params is None and mesh is None:
         raise InputError("no body fit beside this scan (looked for body.ply/.obj/.glb/.npz and "
                          f"{stem}_body.*); describe the subject with a subject.toml", scan_path)
+    for found in (params, mesh):
+        if found is not None:
+            confine.check(found, "body fit")
     model = "mesh"
     if params is not None:
         keys = set(_read_params(params))
@@ -120,8 +142,11 @@ def implied_manifest(scan_path: Path) -> Manifest:
                     body_mesh=mesh)
 
 
-def load_generic(manifest: Manifest, smplx_model: str | Path | None = None) -> Subject:
-    scan, texture_file = read_scan(manifest.scan_mesh, manifest.scan_texture)
+def load_generic(manifest: Manifest, smplx_model: str | Path | None = None,
+                 confine: Confinement | None = None) -> Subject:
+    """confine: where the files the scan's .mtl names may lie (default: the manifest's folder)."""
+    confine = confine or Confinement.under(dataset_root(manifest.path))
+    scan, texture_file = read_scan(manifest.scan_mesh, manifest.scan_texture, confine)
     provenance = {"loader": "generic", "manifest": str(manifest.path), "scan": str(manifest.scan_mesh)}
     if texture_file is not None:
         provenance["texture"] = str(texture_file)
@@ -158,10 +183,10 @@ def load_body(manifest: Manifest, smplx_model: str | Path | None = None) -> tupl
         model_file = manifest.body_model_file or smplx_model
         if model_file is None:
             if manifest.body_mesh is None:
-                raise InputError(f"body.model = '{model}' needs the {model.upper()} model file: set "
-                                 "body.model_file in subject.toml or pass --smplx-model", manifest.path)
+                raise InputError(f"body.model = '{model}' needs the {model.upper()} model file: set body.model_file "
+                                 "in subject.toml, pass --smplx-model or set DATAGEN_SMPLX_MODEL", manifest.path)
             vertices, faces = read_mesh_geometry(manifest.body_mesh)
-            provenance.update(body=str(manifest.body_mesh), body_from="mesh (no model file given)")
+            provenance.update(body=str(manifest.body_mesh), body_from=smplx_fit.MESH_FALLBACK)
             return BodyFit(vertices=vertices, faces=faces, joints=np.zeros((0, 3)), model=model,
                            params=params), provenance
         mesh = smplx_fit.model_body(params, model_file, model)

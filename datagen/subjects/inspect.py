@@ -13,14 +13,14 @@ from rich.table import Table
 
 from datagen.errors import InputError
 from datagen.subjects.canonical import (
-    DEFAULT_FIT_TOLERANCE_M,
-    DEFAULT_HEIGHT_TOLERANCE,
     canonical_transform,
     check_fit,
+    check_upright,
     choose_frame,
     fit_agreement,
 )
-from datagen.subjects.load import SubjectRef, discover, load_subject
+from datagen.subjects.load import SubjectRef, discover
+from datagen.subjects.prepare import SubjectOptions, load_source
 from datagen.subjects.topology import mesh_topology
 
 COLUMNS = (
@@ -30,33 +30,24 @@ COLUMNS = (
 )
 
 
-def inspect_path(
-    path: str | Path,
-    *,
-    smplx_model: str | Path | None = None,
-    smplx_dir: str | Path | None = None,
-    fit_tolerance: float = DEFAULT_FIT_TOLERANCE_M,
-    height_tolerance: float = DEFAULT_HEIGHT_TOLERANCE,
-) -> list[dict]:
-    """One row per subject. Rows of bad subjects have status "bad" and `error` (the one-line message)."""
-    return [
-        inspect_subject(ref, smplx_model=smplx_model, smplx_dir=smplx_dir, fit_tolerance=fit_tolerance,
-                        height_tolerance=height_tolerance)
-        for ref in discover(path)
-    ]
+def inspect_path(path: str | Path, *, options: SubjectOptions | None = None) -> list[dict]:
+    """One row per subject. Rows of bad subjects have status "bad" and `error` (the one-line message).
+    options: how subjects are loaded and the fit tolerances, as for every command (datagen.subjects.prepare)."""
+    return [inspect_subject(ref, options=options) for ref in discover(path)]
 
 
-def inspect_subject(ref: SubjectRef, *, smplx_model=None, smplx_dir=None,
-                    fit_tolerance: float = DEFAULT_FIT_TOLERANCE_M,
-                    height_tolerance: float = DEFAULT_HEIGHT_TOLERANCE) -> dict:
+def inspect_subject(ref: SubjectRef, *, options: SubjectOptions | None = None) -> dict:
+    options = options or SubjectOptions()
+    fit_tolerance, height_tolerance = options.fit_tolerance, options.height_tolerance
     row: dict = {"id": ref.id, "path": str(ref.path), "layout": ref.layout, "status": "ok", "error": None}
     try:
-        subject = load_subject(ref.path, smplx_model=smplx_model, smplx_dir=smplx_dir)
+        subject = load_source(ref, options)
         scan = subject.scan
         topology = mesh_topology(scan.vertices, scan.faces)
         row.update(
-            vertices=len(scan.vertices),
+            vertices=topology.vertices,  # welded: a UV seam's split copies count once
             faces=len(scan.faces),
+            zero_area_faces_dropped=int(subject.provenance.get("scan_zero_area_faces_dropped", 0)),
             watertight=topology.watertight,
             holes=topology.boundary_loops,
             components=topology.components,
@@ -70,6 +61,7 @@ def inspect_subject(ref: SubjectRef, *, smplx_model=None, smplx_dir=None,
         agreement = fit_agreement(canonical.scan.vertices, canonical.scan.faces, canonical.body.vertices)
         row.update(body_scan_m=round(agreement.median_distance_m, 4),
                    height_ratio=round(agreement.height_ratio, 4))
+        check_upright(canonical, frame)
         check_fit(agreement, subject.provenance.get("body", str(ref.path)), fit_tolerance, height_tolerance)
     except InputError as e:
         row.update(status=f"bad: {e.problem}", error=str(e))

@@ -28,6 +28,9 @@ _SIZES: dict[str, dict[str, int | None]] = {
 }
 _FREE_RANGE = {"betas": (1, 300), "expression": (1, 100), "left_hand_pose": (1, 45), "right_hand_pose": (1, 45)}
 PELVIS_INDEX = 0  # the root joint of SMPL and SMPL-X is the pelvis
+# A subject's provenance `body_from` when its parameter fit was replaced by the mesh stored beside it, because
+# no model file was given: no joints, so no pelvis (the canonical origin is then the median body vertex).
+MESH_FALLBACK = "mesh (no model file)"
 
 
 @dataclass(frozen=True)
@@ -114,11 +117,17 @@ def model_body(params: dict[str, np.ndarray], model_file: str | Path, model_type
     offset = params.get(after_scale, np.zeros(3))
     inputs = {k: v for k, v in params.items() if k not in ("scale", after_scale)}
     tensors = {k: torch.as_tensor(v, dtype=torch.float32).reshape(1, -1) for k, v in inputs.items()}
+    threads = torch.get_num_threads()
+    # One thread: torch's sums run in an order that depends on its thread count, and Dask workers run with
+    # OMP_NUM_THREADS=1 while a local pool does not; the body (and so the shard) must not differ by engine.
+    torch.set_num_threads(1)
     try:
         with torch.no_grad():
             out = model(**tensors)
     except (RuntimeError, ValueError) as e:
         raise InputError(f"{model_type} model cannot evaluate these parameters ({e})", file) from None
+    finally:
+        torch.set_num_threads(threads)
     n_joints = model.J_regressor.shape[0]
     vertices = out.vertices[0].double().numpy()
     joints = out.joints[0, :n_joints].double().numpy()

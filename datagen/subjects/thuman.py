@@ -2,7 +2,8 @@
 `smplx/{id}/smplx_param.pkl` (parameters; needs the user's SMPL-X model file) or `smplx/{id}/mesh_smplx.obj`.
 
 The `smplx` folder is looked for inside DATASET and beside it (the release ships it separately), under
-the names below, unless the caller names it. The .pkl goes through the numpy-only unpickler.
+the names below, unless the caller names it; its files may lie there although it is outside the dataset
+(confine.py). Layouts with examples: docs/layouts.md. The .pkl goes through the numpy-only unpickler.
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ import numpy as np
 
 from datagen.errors import InputError
 from datagen.subjects import smplx_fit
+from datagen.subjects.confine import Confinement
+from datagen.subjects.generic import check_body_cache
 from datagen.subjects.meshio import read_mesh_geometry, read_scan
 from datagen.subjects.record import BodyFit, Subject
 from datagen.subjects.safe_pickle import load_numpy_pickle
@@ -50,14 +53,21 @@ def find_fit_folder(subject_dir: Path, smplx_dir: str | Path | None = None) -> P
 
 
 def load_thuman(subject_dir: str | Path, smplx_model: str | Path | None = None,
-                smplx_dir: str | Path | None = None) -> Subject:
+                smplx_dir: str | Path | None = None, confine: Confinement | None = None) -> Subject:
+    """confine: where the scan's files may lie (default: the subject folder); the fit folder's parent
+    (`smplx_dir`, or the `smplx` folder found inside or beside the dataset) is allowed for the fit."""
     subject_dir = Path(subject_dir)
-    scan_file = scan_path(subject_dir)
-    scan, texture_file = read_scan(scan_file)
+    confine = confine or Confinement.under(subject_dir)
+    scan_file = confine.check(scan_path(subject_dir), "scan mesh")
+    scan, texture_file = read_scan(scan_file, confine=confine)
     fit_dir = find_fit_folder(subject_dir, smplx_dir)
     if fit_dir is None:
         raise InputError(f"no SMPL-X fit found: looked for {FIT_FOLDER_NAMES[0]}/{subject_dir.name}/ inside and "
                          "beside the dataset folder (name it with --smplx-dir)", scan_file)
+    fit_confine = confine.also(fit_dir.parent)
+    for fit_file in (fit_dir / PARAMS_NAME, fit_dir / MESH_NAME):
+        if fit_file.exists():
+            fit_confine.check(fit_file, "SMPL-X fit")
     body, body_provenance = load_thuman_fit(fit_dir, smplx_model)
     provenance = {"loader": "thuman2", "scan": str(scan_file), **body_provenance}
     if texture_file is not None:
@@ -71,18 +81,33 @@ def load_thuman_fit(fit_dir: Path, smplx_model: str | Path | None) -> tuple[Body
     if params_file.is_file() and (smplx_model is not None or not mesh_file.is_file()):
         if smplx_model is None:
             raise InputError("this SMPL-X fit is a parameter file; pass --smplx-model PATH (your SMPL-X model "
-                             "file or its folder) to evaluate it", params_file)
+                             "file or its folder) or set DATAGEN_SMPLX_MODEL to evaluate it", params_file)
         params = smplx_fit.check_params(read_fit_params(params_file), "smplx", params_file, ignore_unknown=True)
         mesh = smplx_fit.model_body(params, smplx_model, "smplx", MODEL_GENDERS)
         fit = BodyFit(vertices=mesh.vertices, faces=mesh.faces, joints=mesh.joints, model="smplx", params=params,
                       pelvis_index=mesh.pelvis_index)
-        return fit, {"body": str(params_file), "params": str(params_file), "body_model": "smplx",
-                     "model_file": str(smplx_model)}
+        provenance = {"body": str(params_file), "params": str(params_file), "body_model": "smplx",
+                      "model_file": str(smplx_model)}
+        if mesh_file.is_file():  # the release's mesh of the same fit: a different model file shows up here
+            _check_fit_mesh(mesh.vertices, mesh_file, smplx_model)
+            provenance["body_mesh"] = str(mesh_file)
+        return fit, provenance
     if mesh_file.is_file():
         vertices, faces = read_mesh_geometry(mesh_file)
         fit = BodyFit(vertices=vertices, faces=faces, joints=np.zeros((0, 3)), model="mesh")
-        return fit, {"body": str(mesh_file), "body_model": "mesh (SMPL-X mesh)"}
+        provenance = {"body": str(mesh_file), "body_model": "mesh (SMPL-X mesh)"}
+        if params_file.is_file():  # recorded (and warned about by the bake), never silent
+            provenance.update(body_from=smplx_fit.MESH_FALLBACK, params=str(params_file))
+        return fit, provenance
     raise InputError(f"no {PARAMS_NAME} or {MESH_NAME} in this fit folder", fit_dir)
+
+
+def _check_fit_mesh(model_vertices: np.ndarray, mesh_file: Path, smplx_model: str | Path) -> None:
+    try:
+        check_body_cache(model_vertices, mesh_file)
+    except InputError as e:
+        raise InputError(f"{e.problem} (is {Path(smplx_model).name} the model the fits were made with? "
+                         f"THUman2.0's are SMPL-X {MODEL_GENDERS[0]})", mesh_file) from None
 
 
 def read_fit_params(path: Path) -> dict[str, np.ndarray]:

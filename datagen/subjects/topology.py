@@ -1,7 +1,7 @@
 """Mesh topology figures for `datagen inspect`: watertight, holes (boundary loops), components.
 
-Vertices are welded by exact position first: textured OBJ/GLB meshes duplicate vertices along UV seams,
-which would otherwise count every seam as a hole.
+Vertices are welded by exact position first (`weld_by_position`): textured OBJ/GLB meshes duplicate
+vertices along UV seams, which would otherwise count every seam as a hole.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from scipy.sparse.csgraph import connected_components
 
 @dataclass(frozen=True)
 class Topology:
+    vertices: int  # distinct positions: seam copies of a vertex count once
     watertight: bool  # every edge is shared by exactly two faces
     boundary_loops: int  # holes: connected chains of edges used by one face only
     components: int  # face-connected pieces (floating fragments count)
@@ -22,17 +23,47 @@ class Topology:
     degenerate_faces: int  # faces with (near) zero area
 
 
+def weld_by_position(vertices: np.ndarray) -> np.ndarray:
+    """(V,) int64: each vertex's id among the distinct positions (exact duplicates share one), numbered in
+    order of first appearance, so a mesh without duplicates maps to itself (arange(V)).
+
+    The one welding rule for geometry (normals, topology, hole and vertex counts); texture lookup keeps the
+    split vertices, which differ only in their UVs (or per-corner normals).
+    """
+    v = np.ascontiguousarray(vertices, dtype=np.float64).reshape(-1, 3) + 0.0  # -0.0 -> 0.0: same position
+    if not len(v):
+        return np.zeros(0, dtype=np.int64)
+    # Group by a 64-bit hash of each row's bits (a sort of integers: twice as fast as unique over the raw
+    # 24-byte rows), then check that every group holds one position; a collision falls back to the rows.
+    bits = v.view(np.uint64)
+    key = (bits[:, 0] * np.uint64(0x9E3779B97F4A7C15)) ^ (bits[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F)) ^ (
+        bits[:, 2] * np.uint64(0x165667B19E3779F9))
+    _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    if not np.array_equal(v[first[inverse]], v):
+        rows = v.view(np.dtype((np.void, 24))).reshape(-1)
+        _, first, inverse = np.unique(rows, return_index=True, return_inverse=True)
+        inverse = inverse.reshape(-1)
+    order = np.empty(len(first), dtype=np.int64)
+    order[np.argsort(first, kind="stable")] = np.arange(len(first))
+    return order[inverse]
+
+
+def position_count(weld: np.ndarray) -> int:
+    """How many distinct positions a `weld_by_position` result has (seam copies count once)."""
+    return int(weld.max()) + 1 if len(weld) else 0
+
+
 def mesh_topology(vertices: np.ndarray, faces: np.ndarray) -> Topology:
-    # Weld on the raw bytes of each vertex (exact duplicates only); a 1-D unique is far faster than axis=0.
-    rows = np.ascontiguousarray(vertices, dtype=np.float64).view(np.dtype((np.void, 24))).reshape(-1)
-    _, weld = np.unique(rows, return_inverse=True)
-    welded = weld.reshape(-1)[faces]
+    weld = weld_by_position(vertices)
+    welded = weld[faces]
     edges = np.sort(np.concatenate([welded[:, [0, 1]], welded[:, [1, 2]], welded[:, [2, 0]]]), axis=1)
     edges = edges[edges[:, 0] != edges[:, 1]]
     keys, counts = np.unique(edges[:, 0] * np.int64(len(vertices)) + edges[:, 1], return_counts=True)
     unique_edges = np.stack([keys // len(vertices), keys % len(vertices)], axis=1)
     boundary = unique_edges[counts == 1]
     return Topology(
+        vertices=position_count(weld),
         watertight=bool(len(unique_edges)) and bool(np.all(counts == 2)),
         boundary_loops=_count_components(boundary),
         components=_count_components(unique_edges),

@@ -1,12 +1,14 @@
 """Refuse subjects that would break rendering or sampling, with one line naming the file and the problem.
 
 Every loader runs `validate_subject` before it returns, so downstream code may assume finite vertices,
-in-range faces, some non-degenerate area, and an appearance that is complete (UVs with a texture, or
+in-range faces, a scan without zero-area faces (they are dropped: they hold no surface, and their normals
+are undefined), no more holes than a scan has, and an appearance that is complete (UVs with a texture, or
 vertex colours, or neither).
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -14,15 +16,24 @@ import numpy as np
 from datagen.errors import InputError
 from datagen.subjects import anny_body, smplx_fit
 from datagen.subjects.record import ScanMesh, Subject
-from datagen.subjects.topology import degenerate_face_mask
+from datagen.subjects.topology import degenerate_face_mask, mesh_topology
+
+# Real scans have a few small holes (6 on a RenderPeople scan); a scan cut off or broken up has hundreds.
+MIN_HOLE_LIMIT = 100
+FACES_PER_ALLOWED_HOLE = 1000  # a finer mesh of the same person may show more (tiny) holes
 
 
 def validate_subject(subject: Subject, path: str | Path | None = None) -> Subject:
-    """The subject unchanged, or InputError. Files are named from provenance, falling back to `path`."""
+    """The subject (its scan's zero-area faces dropped, counted in provenance), or InputError.
+
+    Files are named from provenance, falling back to `path`.
+    """
     where = str(path) if path is not None else subject.id
     scan_path = subject.provenance.get("scan", where)
     body_path = subject.provenance.get("body", where)
     check_mesh(subject.scan.vertices, subject.scan.faces, "scan mesh", scan_path)
+    subject = without_zero_area_faces(subject)
+    check_holes(subject.scan.vertices, subject.scan.faces, scan_path)
     check_appearance(subject.scan, scan_path, subject.provenance.get("texture", scan_path),
                      subject.provenance.get("regions", scan_path))
     body = subject.body
@@ -55,6 +66,26 @@ def check_mesh(vertices: np.ndarray, faces: np.ndarray, what: str, path: str | P
                          f"for {len(vertices)} vertices)", path)
     if degenerate_face_mask(vertices, faces).all():
         raise InputError(f"{what} has only zero-area faces ({len(faces)} faces)", path)
+
+
+def without_zero_area_faces(subject: Subject) -> Subject:
+    """The subject without its scan's zero-area faces (the same object when it has none)."""
+    degenerate = degenerate_face_mask(subject.scan.vertices, subject.scan.faces)
+    if not degenerate.any():
+        return subject
+    provenance = dict(subject.provenance)
+    provenance["scan_zero_area_faces_dropped"] = str(int(degenerate.sum()))
+    scan = replace(subject.scan, faces=subject.scan.faces[~degenerate])
+    return replace(subject, scan=scan, provenance=provenance)
+
+
+def check_holes(vertices: np.ndarray, faces: np.ndarray, path: str | Path) -> None:
+    limit = max(MIN_HOLE_LIMIT, len(faces) // FACES_PER_ALLOWED_HOLE)
+    holes = mesh_topology(vertices, faces).boundary_loops
+    if holes > limit:
+        raise InputError(f"scan mesh has {holes} holes (boundary loops) in {len(faces)} faces, more than a scan "
+                         f"has (at most {limit}): the file looks truncated or damaged; check it in a mesh viewer "
+                         "and export it again", path)
 
 
 def check_appearance(scan: ScanMesh, scan_path: str | Path, texture_path: str | Path,

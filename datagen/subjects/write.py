@@ -41,6 +41,7 @@ class ScanFiles:
     face_uv: np.ndarray | None = None  # (F, 3) rows of `uv` per face corner
     texture: np.ndarray | None = None  # (H, W, 3) uint8
     regions: np.ndarray | None = None  # (H, W) uint8 label per texel, same layout as the texture
+    normals: np.ndarray | None = None  # (V, 3) unit vertex normals, written as `vn` (one per vertex)
 
 
 @dataclass(frozen=True)
@@ -58,8 +59,13 @@ def write_subject(
     body: BodyFiles,
     extra: Mapping[str, str | int | float | bool] | None = None,
     overwrite: bool = False,
+    units: str | None = "m",
+    up: str | None = "y",
 ) -> Path:
-    """Write `root/subject_id/` atomically and return its path."""
+    """Write `root/subject_id/` atomically and return its path.
+
+    `units` and `up` are what subject.toml declares about the coordinates (None: leave it undeclared).
+    """
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
     final = root / subject_id
@@ -70,7 +76,7 @@ def write_subject(
     tmp = root / f".{subject_id}.partial-{os.getpid()}"
     tmp.mkdir()
     try:
-        _write_files(tmp, subject_id, scan, body, extra or {})
+        _write_files(tmp, subject_id, scan, body, extra or {}, units, up)
         old = root / f".{subject_id}.old-{os.getpid()}"
         if final.exists():
             os.replace(final, old)
@@ -88,12 +94,17 @@ def is_complete(folder: Path) -> bool:
     return (Path(folder) / MANIFEST).is_file()
 
 
-def _write_files(folder: Path, subject_id: str, scan: ScanFiles, body: BodyFiles, extra: Mapping) -> None:
+def _write_files(
+    folder: Path, subject_id: str, scan: ScanFiles, body: BodyFiles, extra: Mapping, units: str | None, up: str | None
+) -> None:
     textured = scan.uv is not None and scan.texture is not None
     write_obj(
-        folder / SCAN_MESH, scan.vertices, scan.faces, scan.uv, scan.face_uv, SCAN_MTL if textured else None
-    )
-    doc: dict = {"id": subject_id, "units": "m", "up": "y", "scan": {"mesh": SCAN_MESH}}
+        folder / SCAN_MESH, scan.vertices, scan.faces, scan.uv, scan.face_uv, SCAN_MTL if textured else None,
+        scan.normals,
+    )  # fmt: skip
+    doc: dict = {"id": subject_id}
+    doc.update({k: v for k, v in (("units", units), ("up", up)) if v is not None})
+    doc["scan"] = {"mesh": SCAN_MESH}
     if textured:
         (folder / SCAN_MTL).write_text(
             f"newmtl {MATERIAL}\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nd 1\nillum 1\nmap_Kd {TEXTURE}\n"
@@ -120,20 +131,28 @@ def write_obj(
     uv: np.ndarray | None,
     face_uv: np.ndarray | None,
     mtllib: str | None,
+    normals: np.ndarray | None = None,
 ) -> None:
+    """An OBJ; with `normals` (one per vertex) also `vn` lines, and faces name them as `v/vt/vn` or `v//vn`."""
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64) + 1
     lines = [f"mtllib {mtllib}\n" if mtllib else "", "o scan\n"]
     chunks = ["".join(lines), ("v %.6f %.6f %.6f\n" * len(v)) % tuple(v.ravel())]
+    if normals is not None:
+        chunks.append(("vn %.6f %.6f %.6f\n" * len(v)) % tuple(np.asarray(normals, dtype=np.float64).ravel()))
+    corner_refs = [f]  # per corner: v, then vt, then vn
     if uv is not None:
-        t = np.asarray(face_uv if face_uv is not None else faces, dtype=np.int64) + 1
+        corner_refs.append(np.asarray(face_uv if face_uv is not None else faces, dtype=np.int64) + 1)
         chunks.append(("vt %.6f %.6f\n" * len(uv)) % tuple(np.asarray(uv, dtype=np.float64).ravel()))
         if mtllib:
             chunks.append(f"usemtl {MATERIAL}\n")
-        both = np.stack([f, t], axis=-1).reshape(len(f), 6)
-        chunks.append(("f %d/%d %d/%d %d/%d\n" * len(f)) % tuple(both.ravel()))
-    else:
-        chunks.append(("f %d %d %d\n" * len(f)) % tuple(f.ravel()))
+    if normals is not None:
+        corner_refs.append(f)
+    corner = {1: "%d", 2: "%d/%d", 3: "%d/%d/%d"}[len(corner_refs)]
+    if normals is not None and uv is None:
+        corner = "%d//%d"
+    both = np.stack(corner_refs, axis=-1).reshape(len(f), -1)
+    chunks.append((f"f {corner} {corner} {corner}\n" * len(f)) % tuple(both.ravel()))
     path.write_text("".join(chunks))
 
 

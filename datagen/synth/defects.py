@@ -1,18 +1,52 @@
 """Scan defects, as real scanners leave them: holes, small floating fragments, non-manifold edges.
 
 Each takes and returns a ScanGeometry (faces carry their chart and metric corner UVs along, so a defect never
-breaks the texture) and reports what it did, for subject.toml [extra].
+breaks the texture) and reports what it did, for subject.toml [extra]. The other traits of real data (seams,
+normals, self-intersecting fits, units, up axis) are applied where the files are made: see `KNOWN_DEFECTS`
+and datagen/synth/file_traits.py.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+import igl
 import numpy as np
 
+from datagen.errors import ConfigError
 from datagen.synth import mesh_ops
 
-DEFECTS = ("holes", "fragments", "non_manifold")
+DEFECTS = ("holes", "fragments", "non_manifold")  # the scan-geometry defects, applied here
+# Every trait `datagen synth --defects` knows, in the order they are recorded (the first three keep their old
+# order so existing subjects' recipes read the same):
+# seams             vertices split where texture coordinates differ (one `v` per `vt`), as scanners export
+# normals           `vn` lines (area-weighted, position-welded: equal across seam duplicates), faces `f v/vt/vn`
+# self_intersecting a pose whose limbs pass into the torso and each other (the ANNY fit intersects itself)
+# units_cm/units_mm scan and body written in cm / mm, declared in subject.toml (the body as a mesh: see below)
+# units_undeclared  no `units` in subject.toml: the loader must guess them
+# wrong_units       scan and body in mm, declared `units = "m"` (deliberately wrong: must be refused)
+# wrong_up          scan and body written z up, declared `up = "y"` (deliberately wrong: must be refused)
+KNOWN_DEFECTS = DEFECTS + (
+    "seams", "normals", "self_intersecting", "units_cm", "units_mm", "units_undeclared", "wrong_units", "wrong_up",
+)  # fmt: skip
+# `--defects all`: every realistic trait whose subject still loads and bakes (not the wrong declarations).
+REALISTIC_DEFECTS = DEFECTS + ("seams", "normals", "self_intersecting", "units_cm")
+_EXCLUSIVE = (
+    ("units_cm", "units_mm", "wrong_units"),  # each chooses the file's units
+    ("units_undeclared", "wrong_units"),  # one declares none, the other a wrong one
+)
+
+
+def check_defects(names: tuple[str, ...] | set[str]) -> None:
+    """ConfigError for unknown names or traits that cannot be combined."""
+    unknown = sorted(set(names) - set(KNOWN_DEFECTS))
+    if unknown:
+        known = ", ".join(KNOWN_DEFECTS)
+        raise ConfigError(f"unknown scan defect(s) {', '.join(unknown)} (known: {known}, all, none)")
+    for group in _EXCLUSIVE:
+        chosen = [n for n in group if n in names]
+        if len(chosen) > 1:
+            raise ConfigError(f"scan defects {' and '.join(chosen)} cannot be combined (pick one)")
 
 
 @dataclass(frozen=True)
@@ -130,3 +164,15 @@ def apply_defects(
             scan, info = add_non_manifold(scan, rng)
         report.update(info)
     return scan, report
+
+
+def faces_inside(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Which faces lie inside the mesh's own volume (a self-intersecting body's limbs in its torso).
+
+    Each centroid is moved 1 mm out along its face normal, so a face's own sheet does not count (a point
+    on a closed surface has winding number 1/2); it is inside where the fast winding number exceeds 1/2.
+    """
+    normals = mesh_ops.face_normals(vertices, faces)
+    probes = vertices[faces].mean(axis=1) + 0.001 * normals
+    v, f = np.ascontiguousarray(vertices, dtype=np.float64), np.ascontiguousarray(faces, dtype=np.int64)
+    return igl.fast_winding_number(v, f, np.ascontiguousarray(probes)) > 0.5

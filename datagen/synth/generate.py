@@ -17,26 +17,33 @@ import numpy as np
 
 from datagen.errors import ConfigError, InputError
 from datagen.subjects.write import BodyFiles, ScanFiles, is_complete, write_subject
-from datagen.synth import garments, outfits, textures, tubes, uv
+from datagen.synth import garments, mesh_ops, outfits, textures, tubes, uv
 from datagen.synth.bodies import PART, PARTS, Body, joint, random_body
-from datagen.synth.defects import DEFECTS, ScanGeometry, apply_defects
+from datagen.synth.defects import (
+    KNOWN_DEFECTS,
+    REALISTIC_DEFECTS,
+    ScanGeometry,
+    apply_defects,
+    check_defects,
+    faces_inside,
+)
+from datagen.synth.file_traits import FileFrame, file_frame
+from datagen.synth.poses import limbs_pressed
 from datagen.synth.surface import Surface, body_surface
 
 GENERATOR = "datagen.synth v1"
-STAGES = ("body", "garments", "textures", "defects")
+STAGES = ("body", "garments", "textures", "defects", "self_intersecting")  # append only: indices seed the rngs
 
 
 @dataclass(frozen=True)
 class SynthOptions:
-    defects: tuple[str, ...] = ()  # any of defects.DEFECTS
+    defects: tuple[str, ...] = ()  # any of defects.KNOWN_DEFECTS (see there for what each writes)
     texture_size: int = 1024
     edge_length: float = 0.011  # longest body edge (m) before garments are displaced; smaller = denser scan
     overwrite: bool = False  # replace complete subjects already in the folder
 
     def __post_init__(self) -> None:
-        unknown = sorted(set(self.defects) - set(DEFECTS))
-        if unknown:
-            raise ConfigError(f"unknown scan defect(s) {', '.join(unknown)} (known: {', '.join(DEFECTS)})")
+        check_defects(self.defects)
         if not 64 <= self.texture_size <= 8192:
             raise ConfigError(f"texture_size {self.texture_size} is outside 64..8192")
         if not 0.004 <= self.edge_length <= 0.05:
@@ -46,7 +53,7 @@ class SynthOptions:
         """What, besides seed and index, decides a subject's bytes (recorded in [extra], checked on resume)."""
         return {
             "generator": GENERATOR,
-            "defects": ",".join(d for d in DEFECTS if d in self.defects) or "none",
+            "defects": ",".join(d for d in KNOWN_DEFECTS if d in self.defects) or "none",
             "texture_size": self.texture_size,
             "edge_length": self.edge_length,
         }
@@ -58,6 +65,7 @@ class SynthSubject:
     scan: ScanFiles
     body: BodyFiles
     extra: dict[str, str | int | float] = field(default_factory=dict)
+    frame: FileFrame = FileFrame()  # the files' units and up axis, and what subject.toml declares
 
 
 def subject_id(index: int) -> str:
@@ -70,7 +78,10 @@ def stage_rng(seed: int, index: int, stage: str) -> np.random.Generator:
 
 
 def synthesize_subject(index: int, seed: int, options: SynthOptions) -> SynthSubject:
-    body = random_body(stage_rng(seed, index, "body"))
+    forced_pose = None
+    if "self_intersecting" in options.defects:  # same phenotype as without: random_body draws it first
+        forced_pose = limbs_pressed(stage_rng(seed, index, "self_intersecting"))
+    body = random_body(stage_rng(seed, index, "body"), forced_pose)
     surface = body_surface(body, options.edge_length)
     lm = garments.landmarks(body, surface)
     rng = stage_rng(seed, index, "garments")
@@ -86,13 +97,19 @@ def synthesize_subject(index: int, seed: int, options: SynthOptions) -> SynthSub
     if options.defects:
         spots = _hard_to_scan_spots(surface, dressed.vertices)
         scan, report = apply_defects(scan, options.defects, stage_rng(seed, index, "defects"), spots)
+    if "self_intersecting" in options.defects:
+        inside = faces_inside(body.vertices, body.faces)
+        report["body_faces_inside"] = int(inside.sum())
+        # ANNY's mouth and eyes lie inside its head even at rest: what the pose adds is the intersection.
+        report["body_faces_intersecting"] = int((inside & ~faces_inside(body.rest_vertices, body.faces)).sum())
     scan = _drop_empty_charts(scan)
     atlas = uv.pack(scan.corner_uv, scan.face_chart, list(scan.charts), options.texture_size)
     rng = stage_rng(seed, index, "textures")
     fabrics = _fabrics(rng, outfit)
     face = _face(rng, body, head, fabrics)
     texture, regions = textures.paint(atlas, fabrics, face, rng)
-    uvs, face_uv = _dedupe_uv(scan.faces, atlas.corner_uv)
+    scan_files, body_files, file_report = _files(scan, atlas.corner_uv, texture, regions, body, options.defects)
+    report.update(file_report)
     sid = subject_id(index)
     extra = {
         **options.recipe(),
@@ -106,12 +123,41 @@ def synthesize_subject(index: int, seed: int, options: SynthOptions) -> SynthSub
         "regions": ",".join(f"{i}:{name}" for i, name in enumerate(garments.REGIONS)),
         **{f"defect_{k}": v for k, v in report.items()},
     }  # fmt: skip
-    return SynthSubject(
-        id=sid,
-        scan=ScanFiles(scan.vertices, scan.faces, uvs, face_uv, texture, regions),
-        body=BodyFiles("anny", body.vertices, body.faces, body.params),
-        extra=extra,
-    )
+    return SynthSubject(sid, scan_files, body_files, extra, file_frame(options.defects))
+
+
+def _files(
+    scan: ScanGeometry,
+    corner_uv: np.ndarray,
+    texture: np.ndarray,
+    regions: np.ndarray,
+    body: Body,
+    defects: tuple[str, ...],
+) -> tuple[ScanFiles, BodyFiles, dict]:
+    """What goes into the files: seams split or not, normals or not, in the frame the defects ask for."""
+    # ANNY's teeth and tongue leave vertices on no face (body_surface drops their faces): exporters write none.
+    used, faces = mesh_ops.keep_faces(scan.vertices, scan.faces, np.ones(len(scan.faces), dtype=bool))
+    scan = replace(scan, vertices=scan.vertices[used], faces=faces)
+    uvs, face_uv, uv_vertex = _dedupe_uv(scan.faces, corner_uv)
+    report: dict = {}
+    vertices, faces = scan.vertices, scan.faces
+    # Position-welded normals (before any split), so seam duplicates get the same one.
+    normals = mesh_ops.vertex_normals(scan.vertices, scan.faces) if "normals" in defects else None
+    if "seams" in defects:  # one vertex per (position, texture coordinate), as scanners write them
+        vertices, faces = scan.vertices[uv_vertex], face_uv
+        normals = None if normals is None else normals[uv_vertex]
+        report["seam_split_vertices"] = len(uv_vertex) - len(scan.vertices)
+    frame = file_frame(defects)
+    scan_files = ScanFiles(
+        frame.points(vertices), faces, uvs, face_uv, texture, regions,
+        None if normals is None else frame.directions(normals),
+    )  # fmt: skip
+    if frame.is_canonical:
+        body_files = BodyFiles("anny", body.vertices, body.faces, body.params)
+    else:
+        body_files = BodyFiles("mesh", frame.points(body.vertices), body.faces)
+        report.update(file_units=frame.units, file_up=frame.up)
+    return scan_files, body_files, report
 
 
 def parse_defects(text: str) -> set[str]:
@@ -119,13 +165,9 @@ def parse_defects(text: str) -> set[str]:
     names = {t.strip().replace("-", "_") for t in text.split(",") if t.strip()}
     if names <= {"none"}:
         return set()
-    if names == {"all"}:
-        return set(DEFECTS)
-    unknown = sorted(names - set(DEFECTS))
-    if unknown:
-        raise ConfigError(
-            f"unknown scan defect(s) {', '.join(unknown)} (known: {', '.join(DEFECTS)}, all, none)"
-        )
+    if "all" in names:  # all realistic traits, plus any deliberately wrong ones named beside it
+        names = (names - {"all"}) | set(REALISTIC_DEFECTS)
+    check_defects(names)
     return names
 
 
@@ -161,7 +203,8 @@ def synthesize_dataset(
         subject = synthesize_subject(index, seed, options)
         replace_existing = options.overwrite or folder.exists()  # no subject.toml: a crashed write
         paths.append(
-            write_subject(out_dir, subject.id, subject.scan, subject.body, subject.extra, replace_existing)
+            write_subject(out_dir, subject.id, subject.scan, subject.body, subject.extra, replace_existing,
+                          units=subject.frame.declared_units, up=subject.frame.declared_up)
         )
         if on_subject is not None:
             on_subject(folder, time.perf_counter() - start, False)
@@ -215,13 +258,14 @@ def _drop_empty_charts(scan: ScanGeometry) -> ScanGeometry:
     return replace(scan, face_chart=face_chart, charts=tuple(scan.charts[i] for i in used))
 
 
-def _dedupe_uv(faces: np.ndarray, corner_uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """OBJ texture coordinates: one per distinct (vertex, uv) pair; seams keep shared geometry."""
+def _dedupe_uv(faces: np.ndarray, corner_uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """OBJ texture coordinates: one per distinct (vertex, uv) pair, their rows per face corner, and the vertex
+    of each (seams keep shared geometry unless the `seams` defect splits it)."""
     flat = corner_uv.reshape(-1, 2)
     q = np.rint(flat * (1 << 20)).astype(np.int64)  # 1e-6 of the atlas: far below a texel
     key = (faces.reshape(-1).astype(np.int64) << 42) | (q[:, 0] << 21) | q[:, 1]
     _, first, index = np.unique(key, return_index=True, return_inverse=True)
-    return flat[first], index.reshape(-1, 3)
+    return flat[first], index.reshape(-1, 3), faces.reshape(-1)[first]
 
 
 def _hard_to_scan_spots(surface: Surface, vertices: np.ndarray) -> np.ndarray:

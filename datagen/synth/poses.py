@@ -282,6 +282,27 @@ def arm_raised(rng: np.random.Generator) -> Pose:
     return Pose("arm_raised", tuple(ops), _u(rng, -10, 10))
 
 
+def limbs_pressed(rng: np.random.Generator) -> Pose:
+    """Arms pressed to the sides, thighs together with one a little ahead, feet together: the arms pass into
+    the torso, the hands into the thighs and the feet into each other, as posed real fits do (armpits,
+    crotch, between the feet). Not in POSES: only the `self_intersecting` defect asks for it."""
+    ops = _torso_and_head(rng)
+    for s in "LR":
+        ops += [
+            _limb(s, "upperarm01", _dir_deg(_u(rng, -2, 0), _u(rng, -3, 3))),
+            _limb(s, "lowerarm01", _dir_deg(_u(rng, 6, 9), _u(rng, 8, 15))),
+        ]
+    front = "L" if rng.random() < 0.5 else "R"
+    for s in "LR":
+        forward = _u(rng, 2, 5) * (1.0 if s == front else -1.0)
+        ops += [
+            _limb(s, "upperleg01", _dir_deg(-_u(rng, 3, 5), forward)),  # negative abduction: towards the midline
+            _limb(s, "lowerleg01", _dir_deg(-_u(rng, 5, 7), 0.5 * forward)),
+        ]
+    ops += _feet_level(rng)
+    return Pose("limbs_pressed", tuple(ops), _u(rng, -10, 10), legs_apart=False)
+
+
 POSES: dict[str, Callable[[np.random.Generator], Pose]] = {
     "standing": standing,
     "a_pose": a_pose,

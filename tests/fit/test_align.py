@@ -65,3 +65,33 @@ def test_same_inputs_give_identical_fits():
     b = align_body(scan.vertices, scan.faces, start, quick)
     assert a.vertices.tobytes() == b.vertices.tobytes()
     assert a.to_dict() == b.to_dict()
+
+
+def test_alignment_and_selfcalibration_share_one_shape_model_choice():
+    # pose_shape_model is the one place both fitters pick their pose/shape parameters; ShapeFitter steps them.
+    from scipy.spatial.transform import Rotation
+
+    from datagen.fit.body_params import AnnyPoseShape, FixedShape, ShapeFitter, pose_shape_model
+    from datagen.subjects.anny_body import anny_body
+
+    scan = figure_mesh()
+    joints = np.array([[0.0, 0.2, 0.0], [0.0, 0.65, 0.0]])
+    mesh = BodyFit(scan.vertices, scan.faces, joints, "mesh")
+    fixed = pose_shape_model(mesh, True, ("upperarm01.L",), True)  # a mesh fit cannot be re-posed
+    assert isinstance(fixed, FixedShape) and fixed.size == fixed.pose_size == 0
+    np.testing.assert_array_equal(fixed.points(np.zeros(0)), np.concatenate([scan.vertices, joints]))
+
+    exact = anny_body({})
+    turn = Rotation.from_euler("y", 30, degrees=True).as_matrix()
+    placed = exact.vertices @ turn.T + np.array([0.1, 0.0, -0.2])  # ANNY's body, placed in the subject frame
+    anny = BodyFit(placed, exact.faces, exact.joints @ turn.T + np.array([0.1, 0.0, -0.2]), "anny", {})
+    assert isinstance(pose_shape_model(anny, False, ("upperarm01.L",), True), FixedShape)  # pose off
+    model = pose_shape_model(anny, True, ("upperarm01.L",), False)
+    assert isinstance(model, AnnyPoseShape) and model.size == model.pose_size == 3
+    np.testing.assert_allclose(model.points(np.zeros(3))[: len(placed)], placed, atol=1e-6)
+
+    fitter = ShapeFitter(model, lr_pose=1.0, lr_shape=0.0, prior=0.0, jacobian_every=10, pose_limit=0.05)
+    grad = np.zeros((len(placed) + len(exact.joints), 3))
+    grad[: len(placed), 1] = 1.0  # "move every vertex down": the arm turns, as far as the limit allows
+    assert fitter.step(0, grad, lr_scale=1.0) == 0.0  # the prior term (weight 0)
+    assert np.all(np.abs(fitter.x) <= 0.05) and np.max(np.abs(fitter.x)) == 0.05

@@ -56,7 +56,7 @@ def test_settings_parse_as_a_recipe_section():
         PerturbSettings, {"enabled": True, "joints": ["head"], "pose_sigma_rad": 0.02}, "r.toml", "perturb."
     )
     assert s.enabled and s.joints == ("head",)
-    with pytest.raises(ConfigError, match="'perturb.copies' must be at least 1"):
+    with pytest.raises(ConfigError, match="'perturb.copies' must be between 1 and 99"):
         parse_dataclass(PerturbSettings, {"copies": 0}, "r.toml", "perturb.")
     with pytest.raises(ConfigError, match="unknown key 'perturb.sigma'"):
         parse_dataclass(PerturbSettings, {"sigma": 1.0}, "r.toml", "perturb.")

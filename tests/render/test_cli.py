@@ -23,13 +23,19 @@ def test_render_then_preview(tmp_path):
     write_generic_subject(anny_subject("person_a"), data / "person_a")
     (data / "broken").mkdir()
     (data / "broken" / "subject.toml").write_text('[scan]\nmesh = "missing.obj"\n[body]\nmodel = "mesh"\nmesh = "b.ply"\n')
+    (data / "no_body").mkdir()
+    (data / "no_body" / "subject.toml").write_text('[scan]\nmesh = "scan.obj"\n')
     out = tmp_path / "out"
     done = run("render", data, "--recipe", "render_configs/tiny.toml", "--out", out, "--views", "0,2")
     assert done.returncode == 1, done.stderr  # one subject failed: reported, the other rendered
     assert "person_a: 2 views" in done.stdout and "broken" in done.stdout and "missing.obj" in done.stdout
+    assert "missing[body]table" in "".join(done.stdout.split())  # printed as text, not as rich markup (wrapped)
     files = sorted(p.name for p in (out / "person_a").iterdir())
-    assert "view_000.rgb.png" in files and "view_002.depth.exr" in files and "view_001.rgb.png" not in files
+    assert "view_0000.rgb.png" in files and "view_0002.depth.exr" in files and "view_0001.rgb.png" not in files
     assert (out / "recipe.toml").is_file() and json.loads((out / "person_a" / "render.json").read_text())["ok"]
+    assert "view_0000.aov_mask.png" in files and "view_0000.alpha.png" not in files
+    saved = json.loads((out / "person_a" / "subject.json").read_text())  # the views' cameras are canonical
+    assert np.asarray(saved["source_to_canonical"]).shape == (4, 4) and saved["id"] == "person_a"
     # rerun: the finished subject is skipped, not rendered again
     again = run("render", data / "person_a", "--recipe", "render_configs/tiny.toml", "--out", out, "--views", "0,2")
     assert again.returncode == 0 and "skipped" in again.stdout, again.stdout + again.stderr
@@ -48,6 +54,8 @@ def test_bad_recipe_and_bad_views_are_one_line(tmp_path):
     assert done.returncode == 2 and "'render.views'" in done.stderr and len(done.stderr.strip().splitlines()) == 1
     done = run("render", data, "--recipe", "render_configs/tiny.toml", "--out", tmp_path / "out", "--views", "9")
     assert done.returncode == 2 and "--views" in done.stderr and len(done.stderr.strip().splitlines()) == 1
+    done = run("render", data, "--recipe", "render_configs/tiny.toml", "--out", tmp_path / "out", "--views", "0,one")
+    assert done.returncode == 2 and done.stderr == "error: --views must be comma-separated integers, got '0,one'\n"
     done = run("preview", tmp_path / "nothing_here", "--out", tmp_path / "s.png")
     assert done.returncode == 2 and "not a render output folder" in done.stderr
 

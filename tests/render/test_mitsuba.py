@@ -162,7 +162,7 @@ def test_same_seed_same_arrays_and_views_do_not_rejit(recolor):
 def test_albedo_variants_share_geometry():
     r = recipe({"views": 2, "width": 48, "height": 48}, {"albedo_variants": 2, "hue_shift_deg": [-90.0, 90.0]})
     v0, v1 = list(render_subject(anny_subject(), r, views=[1]))
-    assert (v0.index, v0.variant, v1.index, v1.variant) == (1, 0, 1, 1) and v1.name == "view_001_v1"
+    assert (v0.index, v0.variant, v1.index, v1.variant) == (1, 0, 1, 1) and v1.name == "view_0001_v1"
     assert np.array_equal(v0.mask, v1.mask) and np.array_equal(v0.aovs["depth"], v1.aovs["depth"])
     assert np.abs(v0.aovs["albedo"] - v1.aovs["albedo"]).max() > 0.05
 

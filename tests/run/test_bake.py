@@ -157,8 +157,8 @@ def test_disk_full_stops_with_one_line_and_no_partial_shard(good_dataset, tmp_pa
     assert run.returncode == 2, run.stderr
     errors = [line for line in run.stderr.splitlines() if line.startswith("error:")]
     assert len(errors) == 1 and "cannot write the shard" in errors[0]
-    leftovers = sorted(p.name for p in out.iterdir() if p.name != ".bake.lock")
-    assert leftovers == []  # no tar, no index, no temporary, no manifest
+    leftovers = sorted(p.name for p in out.iterdir())
+    assert leftovers == []  # no tar, no index, no temporary, no manifest, no lock
 
 
 def test_resuming_with_another_recipe_is_refused(good_dataset, reference_bake, tmp_path):

@@ -112,7 +112,7 @@ def test_engine_options_are_checked(good_dataset, tmp_path):
     run = cli("bake", str(good_dataset), "--recipe", TINY, "--out", str(tmp_path / "o"), "--gpu")
     assert run.returncode == 2 and "need --engine dask" in run.stderr
     run = cli("bake", str(good_dataset), "--recipe", TINY, "--out", str(tmp_path / "o"), "--engine", "ray")
-    assert run.returncode == 2 and "--engine must be" in run.stderr
+    assert run.returncode == 2 and "'ray' is not one of 'local', 'dask'" in run.stderr  # typer's choice check
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "1s"}
     command = ["bake", str(good_dataset), "--recipe", TINY, "--out", str(tmp_path / "o"), "--engine", "dask"]
     run = subprocess.run(
@@ -131,7 +131,7 @@ def test_the_recipe_sets_retries_and_recycling(tmp_path):
     assert load_recipe(recipe).bake == BakeSettings(retries=0, recycle_after=3)
     assert load_recipe(TINY).bake == BakeSettings(retries=2, recycle_after=8)
     recipe.write_text(Path(TINY).read_text() + "\n[bake]\nretries = -1\n")
-    with pytest.raises(ConfigError, match="'bake.retries' must be 0 or more"):
+    with pytest.raises(ConfigError, match="'bake.retries' must be between 0 and 100, got -1"):
         load_recipe(recipe)
     recipe.write_text(Path(TINY).read_text() + "\n[bake]\nworkers = 4\n")
     with pytest.raises(ConfigError, match="unknown key 'bake.workers'"):

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import os
+import signal
+import sys
+
+import pytest
 
 from datagen.run.executor import LocalPoolExecutor, SerialExecutor
 
@@ -15,6 +19,39 @@ def die_on_three(task: int) -> int:
     if task == 3:
         os._exit(1)  # a segfault or an out-of-memory kill, as far as the pool can tell
     return task * 10
+
+
+def die_the_first_time(marker: str) -> str:
+    """Kills its worker on the first run (the marker file remembers across processes), returns on the second."""
+    if not os.path.exists(marker):
+        open(marker, "w").close()
+        os._exit(1)
+    return "ok"
+
+
+def test_a_task_rerun_after_its_worker_died_counts_two_attempts(tmp_path):
+    tasks = [str(tmp_path / "dies"), str(tmp_path / "lives")]
+    open(tasks[1], "w").close()  # this one never dies (but may run again: it shared the pool that broke)
+    with LocalPoolExecutor(workers=1, with_attempts=lambda result, n: (result, n)) as pool:
+        results = list(pool.map(die_the_first_time, tasks))
+    assert results[0] == ("ok", 2)  # one task at a time: only the task that died is charged a second run
+    assert results[1] == ("ok", 1)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="prctl is Linux's")
+def test_pool_workers_are_told_to_die_with_this_process():
+    """PR_SET_PDEATHSIG as the worker initializer set it (Linux): a kill -9 of the parent kills them."""
+    with LocalPoolExecutor(workers=1) as pool:
+        (signal_number,) = pool.map(parent_death_signal, [0])
+    assert signal_number == signal.SIGKILL
+
+
+def parent_death_signal(_: int) -> int:
+    import ctypes
+
+    value = ctypes.c_int()
+    ctypes.CDLL(None).prctl(2, ctypes.byref(value), 0, 0, 0)  # PR_GET_PDEATHSIG
+    return value.value
 
 
 def test_pool_returns_every_result_and_recycles_workers():

@@ -51,3 +51,32 @@ def anny_subject(subject_id: str = "anny", offset: float = 0.02) -> Subject:
         ),
         frame="canonical",
     )
+
+
+def split_along_seam(vertices: np.ndarray, faces: np.ndarray, side: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A texture seam as real scans have it: the faces where `side` is True get their own copies of every vertex
+    they share with the other faces (same position, a separate row), as an OBJ loader splits by UV.
+
+    Returns (vertices, faces) of the split mesh; the face order and every position are unchanged."""
+    shared = np.intersect1d(faces[side].ravel(), faces[~side].ravel())
+    copy_of = np.arange(len(vertices))
+    copy_of[shared] = len(vertices) + np.arange(len(shared))
+    split_faces = faces.copy()
+    split_faces[side] = copy_of[faces[side]]
+    return np.concatenate([vertices, vertices[shared]]), split_faces
+
+
+def crossed_anny_body():
+    """ANNY with both forearms folded into the chest and the thighs crossed: the limbs pass into the torso and
+    into each other, as posed real fits do (armpits, crotch, feet)."""
+    from datagen.synth.poses import JointOp, Pose, pose_to_params
+
+    ops = (
+        JointOp("upperarm01.L", "aim", (-0.6, -0.5, 0.35)),
+        JointOp("lowerarm01.L", "aim", (-1.0, 0.1, -0.2)),
+        JointOp("upperarm01.R", "aim", (0.6, -0.5, 0.35)),
+        JointOp("lowerarm01.R", "aim", (1.0, 0.1, -0.2)),
+        JointOp("upperleg01.L", "aim", (-0.35, -1.0, 0.1)),
+        JointOp("upperleg01.R", "aim", (0.35, -1.0, 0.1)),
+    )
+    return anny_body(pose_to_params(Pose("crossed", ops), default_params()["shape"]))

@@ -1,12 +1,14 @@
-"""Body features: signed distance negative inside, the closest vertex's normal, the closest point."""
+"""Body features: signed distance negative inside (also where the body intersects itself), the closest
+vertex's normal, the closest point."""
 
 from __future__ import annotations
 
+import igl
 import numpy as np
 import trimesh
 
 from datagen.sample.body_features import body_features, body_vertex_normals
-from tests.sample.fixtures import anny_subject
+from tests.sample.fixtures import anny_subject, crossed_anny_body
 
 
 def test_sphere_body_distance_sign_normal_and_closest_point():
@@ -48,3 +50,23 @@ def test_anny_body_outside_and_inside_signs():
     inside = body_features(body.vertices, body.faces, body.vertices[rows] - 0.003 * normals[rows])
     assert np.mean(outside.sdf > 0) > 0.99 and abs(np.median(outside.sdf) - 0.01) < 1e-3
     assert np.mean(inside.sdf < 0) > 0.99
+
+
+def test_sign_is_right_where_the_body_intersects_itself():
+    """Limbs inside the torso: the pseudonormal sign flips there; the winding-number sign agrees 100% with the
+    exact generalised winding number's inside test (igl.winding_number, not the fast approximation used)."""
+    body = crossed_anny_body()
+    v, faces = body.vertices, body.faces
+    rng = np.random.default_rng(3)
+    near = v[rng.integers(0, len(v), 4000)] + rng.normal(0.0, 0.04, (4000, 3))
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    points = np.concatenate([near, rng.uniform(lo, hi, (1000, 3))])
+    inside = igl.winding_number(v, faces, points) > 0.5
+    # The body does intersect itself: the old (pseudonormal) sign is wrong for many points, by centimetres.
+    old, *_ = igl.signed_distance(points, v, faces, sign_type=igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)
+    wrong = (old < 0) != inside
+    assert wrong.mean() > 0.01 and np.abs(old[wrong]).max() > 0.03
+    f = body_features(v, faces, points)
+    assert np.array_equal(f.sdf < 0, inside)
+    np.testing.assert_allclose(np.abs(f.sdf), np.abs(old), atol=1e-12)  # the distances are unchanged
+    np.testing.assert_allclose(np.linalg.norm(points - f.closest_points, axis=1), np.abs(f.sdf), atol=1e-9)

@@ -103,13 +103,13 @@ def test_evaluation_can_condition_on_the_perturbed_fit(perturbed_shards, tmp_pat
         rows[fit] = report.rows[0]
         assert rows[fit].empty == 0
     assert rows["exact"].p2s_cm != rows["perturbed"].p2s_cm  # another body, another reconstruction
-    # The command line takes the setting too; a wrong value is one line naming the key.
+    # The command line takes the setting too; a wrong value is refused by the option's choices.
     from typer.testing import CliRunner
 
     from sesdf.cli import app
 
     r = CliRunner().invoke(app, ["eval", "--ckpt", str(run), "--shards", str(perturbed_shards), "--body-fit", "noisy"])
-    assert r.exit_code == 2 and len(r.stderr.strip().splitlines()) == 1 and "'eval.body_fit'" in r.stderr
+    assert r.exit_code == 2 and "'noisy' is not one of 'exact', 'perturbed'" in r.stderr
 
 
 def test_an_unknown_body_fit_is_a_config_error_naming_the_key():

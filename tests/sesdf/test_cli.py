@@ -3,10 +3,15 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
+import trimesh
 
 from sesdf.config import load_config
+from sesdf.data import open_dataset
+from sesdf.evaluate import subject_truth
 from sesdf.export import export_views
+from sesdf.metrics import mesh_metrics
 
 
 def sesdf(*args: str) -> subprocess.CompletedProcess:
@@ -32,19 +37,29 @@ def test_cli_train_resume_reconstruct(tiny_shards, tmp_path):
     for img, msk in zip(files["images"], files["masks"], strict=True):
         args += ["--images", str(img), "--masks", str(msk)]
     r = sesdf(*args)
-    # an almost untrained model may find no surface; either way the outcome is stated in one line
-    if r.returncode == 0:
-        assert out.is_file() and "wrote" in r.stdout
-    else:
-        assert r.returncode == 2 and r.stderr.startswith("error:") and len(r.stderr.strip().splitlines()) == 1
+    assert r.returncode == 0, r.stderr
     assert len(json.loads(files["cameras"][0].read_text())) == 2
+    # After 3 steps the occupancy ranges about 0.36-0.59 around the 0.5 threshold (measured): a surface is
+    # found, rough but in the right place, about the size of the person.
+    mesh = trimesh.load(out, process=False)
+    assert len(mesh.faces) > 100 and f"{len(mesh.vertices)} vertices, {len(mesh.faces)} faces" in r.stdout
+    body = trimesh.load(files["body"][0], process=False)
+    assert 1.0 < mesh.extents[1] < 2.6, mesh.extents  # the person is 1.68 m tall
+    assert np.all(mesh.bounds[0] > body.bounds[0] - 0.5) and np.all(mesh.bounds[1] < body.bounds[1] + 0.5)
+    assert np.all(mesh.bounds[0] < body.centroid) and np.all(body.centroid < mesh.bounds[1])
+    truth = subject_truth(open_dataset(tiny_shards).subject("synth_0003"))
+    scores = mesh_metrics(mesh.vertices, mesh.faces, truth, 1000, np.random.default_rng(0))
+    assert 0 < scores["chamfer_cm"] < 30, scores  # measured 11.8
 
 
 @pytest.mark.parametrize(
     "args,needle",
     [
         (["train", "--shards", "/nonexistent", "--out", "{tmp}/r", "--steps", "1"], "shard folder not found"),
-        (["train", "--shards", "{shards}", "--out", "{tmp}/r", "--preset", "huge"], "unknown preset 'huge'"),
+        (["export", "--shards", "{shards}", "--subject", "synth_0001", "--out", "{tmp}/e", "--yaws", "0,left"],
+         "--yaws must be comma-separated numbers, got '0,left'"),
+        (["reconstruct", "--ckpt", "{tmp}/none.pt", "--images", "a.png", "--masks", "a.png", "--body", "b.obj",
+          "--out", "{tmp}/o.obj", "--initial-yaws", "0,nan"], "--initial-yaws must be finite numbers"),
         (
             ["train", "--shards", "{shards}", "--out", "{tmp}/r", "--config", "{tmp}/bad.toml"],
             "unknown key 'model.widht'",

@@ -63,3 +63,20 @@ def test_cli_verify_passes_on_a_clean_folder(tmp_path):
     )
     assert run.returncode == 0, run.stderr
     assert "1 shards" in run.stdout and "OK" in run.stdout
+
+
+def test_stray_files_in_a_shard_folder_are_reported_one_line_each(tmp_path):
+    write_folder(tmp_path, ["a"])
+    (tmp_path / "notes.txt").write_text("mine")
+    (tmp_path / "old_run").mkdir()
+    (tmp_path / ".bake.lock").write_text("")
+    report = verify_shards(tmp_path)
+    assert sorted(report.problems) == [
+        f"{tmp_path / '.bake.lock'}: a bake's lock: a bake is running here, or one was killed (rerun it to finish)",
+        f"{tmp_path / 'notes.txt'}: stray file: a shard folder holds manifest.json and the shards it lists only",
+        f"{tmp_path / 'old_run'}: stray folder: a shard folder holds manifest.json and the shards it lists only",
+    ]
+    run = subprocess.run(
+        [sys.executable, "-m", "datagen.cli", "verify", str(tmp_path)], capture_output=True, text=True
+    )
+    assert run.returncode == 1 and "notes.txt: stray file" in run.stderr and "3 problems" in run.stdout

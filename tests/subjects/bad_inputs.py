@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from tests.subjects.fixtures import (
     person,
@@ -54,8 +55,8 @@ def unreadable_texture(tmp: Path) -> BadCase:
     return BadCase(folder, folder / "material0.jpeg", "cannot be read as an image")
 
 
-def _scan_with_vertices(tmp: Path, edit) -> Path:
-    folder = write_generic_subject(tmp, "s")
+def _scan_with_vertices(tmp: Path, edit, subject_id: str = "s") -> Path:
+    folder = write_generic_subject(tmp, subject_id)
     v, f, uv = person()
     v, f = edit(v.copy(), f.copy())
     write_obj(folder / "scan.obj", v, f, uv if len(uv) == len(v) else None, mtl="scan.mtl", texture="texture.png")
@@ -135,6 +136,70 @@ def unknown_manifest_key(tmp: Path) -> BadCase:
     return BadCase(folder, folder / "subject.toml", "unknown key 'body.gender'")
 
 
+def _spatially_ordered(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Faces in band order (bottom to top), as scanners and exporters write them, so a cut loses a region."""
+    return v, f[np.argsort(f.min(axis=1), kind="stable")]
+
+
+def cut_obj(obj: Path, fraction: float, mid_line: bool = False) -> None:
+    """Keep the first `fraction` of an OBJ's face lines, as an interrupted copy or export leaves it; `mid_line`
+    also keeps half of the next face line (a cut at an arbitrary byte)."""
+    lines = obj.read_bytes().split(b"\n")
+    face_lines = [i for i, line in enumerate(lines) if line.startswith(b"f ")]
+    cut = face_lines[int(fraction * len(face_lines))]
+    text = b"\n".join(lines[:cut]) + b"\n"
+    obj.write_bytes(text + lines[cut][: len(lines[cut]) // 2] if mid_line else text)
+
+
+def obj_cut_in_its_face_list(tmp: Path, subject_id: str = "s") -> BadCase:
+    folder = _scan_with_vertices(tmp, _spatially_ordered, subject_id)
+    cut_obj(folder / "scan.obj", 0.8)
+    return BadCase(folder, folder / "scan.obj", "vertices (17%) on no face: the file looks cut off in its face list")
+
+
+def obj_cut_mid_line(tmp: Path, subject_id: str = "s") -> BadCase:
+    folder = _scan_with_vertices(tmp, _spatially_ordered, subject_id)
+    cut_obj(folder / "scan.obj", 0.8, mid_line=True)
+    return BadCase(folder, folder / "scan.obj", "ends in the middle of a line ('f 222/222 23')")
+
+
+def ply_cut_short(tmp: Path, subject_id: str = "s") -> BadCase:
+    # trimesh reads a cut ASCII PLY without complaint: only its header's counts show what is missing.
+    folder = write_generic_subject(tmp, subject_id, scan_format="ply")
+    v, f, _ = person()
+    colors = np.tile(np.array([[200, 120, 90, 255]], np.uint8), (len(v), 1))
+    ply = folder / "scan.ply"
+    trimesh.Trimesh(v, f, vertex_colors=colors, process=False).export(ply, encoding="ascii")
+    lines = ply.read_bytes().split(b"\n")
+    ply.write_bytes(b"\n".join(lines[: int(0.8 * len(lines))]) + b"\n")
+    return BadCase(folder, ply, f"of the {len(f)} face records its header declares: the file looks truncated")
+
+
+def scan_full_of_holes(tmp: Path, subject_id: str = "s") -> BadCase:
+    # 120 single missing triangles sharing no vertex (every other band, every third column): a broken scan,
+    # though every vertex is still on a face.
+    folder = write_generic_subject(tmp, subject_id)
+    cols = 48
+    v, f, uv = person(rows=50, cols=cols)
+    band, column = np.meshgrid(np.arange(0, 16, 2), np.arange(0, cols, 3), indexing="ij")
+    drop = (band * cols + column).reshape(-1)[:120]  # the first half of `capsule`'s faces: one per (band, column)
+    write_obj(folder / "scan.obj", v, np.delete(f, drop, axis=0), uv, mtl="scan.mtl", texture="texture.png")
+    return BadCase(folder, folder / "scan.obj", f"scan mesh has 120 holes (boundary loops) in {len(f) - 120} faces")
+
+
+def metres_declared_on_a_mm_scan(tmp: Path, subject_id: str = "s") -> BadCase:
+    folder = write_generic_subject(tmp, subject_id, manifest={"units": "m"}, scale=1000.0)
+    return BadCase(folder, folder / "subject.toml",
+                   "declared units 'm' give a 1860 m tall scan (along y); the scan looks like mm; fix `units`")
+
+
+def y_up_declared_on_a_z_up_scan(tmp: Path, subject_id: str = "s") -> BadCase:
+    folder = write_generic_subject(tmp, subject_id, manifest={"up": "y"}, up="z")
+    return BadCase(folder, folder / "subject.toml",
+                   "declared up 'y' puts the body fit lying down (it is 0.28 m along y but 1.80 m across); "
+                   "the scan looks z-up; fix `up`")
+
+
 class _Payload:
     def __init__(self, marker: Path):
         self.marker = marker
@@ -152,4 +217,6 @@ CASES = {f.__name__: f for f in (
     missing_scan, unreadable_scan, missing_texture, unreadable_texture, nan_vertices, inf_vertices, empty_mesh,
     zero_area_faces_only, face_index_out_of_range, obj_face_index_out_of_range, uv_without_texture,
     wrong_parameter_shapes, body_far_from_scan, body_with_nan, unknown_manifest_key, malicious_fit_pickle,
+    obj_cut_in_its_face_list, obj_cut_mid_line, ply_cut_short, scan_full_of_holes, metres_declared_on_a_mm_scan,
+    y_up_declared_on_a_z_up_scan,
 )}

@@ -85,20 +85,31 @@ def test_guess_units_boundaries():
     assert guess_units(580.0) == "mm" and guess_units(1900.0) == "mm"
 
 
-def test_implausible_height_needs_declared_units():
+def test_implausible_height_is_refused_guessed_or_declared():
     with pytest.raises(InputError, match="declare units"):
         to_canonical(_subject(scale=20000.0))
-    declared = to_canonical(_subject(scale=20000.0), units="mm", fit_tolerance=1.0)  # a 37 m giant, if so declared
-    assert float(declared.provenance["height_m"]) == pytest.approx(FULL_HEIGHT * 20)
+    # Declared units get the same height check: a 37 m giant is no person, whatever the manifest says.
+    with pytest.raises(InputError, match=r"declared units 'mm' give a 37.2 m tall scan \(along y\); "
+                                         r"no unit gives a person's height; check `units` and `up`"):
+        to_canonical(_subject(scale=20000.0), units="mm", fit_tolerance=1.0)
 
 
-def test_manifest_units_and_up_override_the_guess(tmp_path):
-    # The scan is in metres and y up, but the manifest says cm: declared values win (and are recorded).
+def test_declared_units_that_give_no_person_are_refused_naming_the_manifest(tmp_path):
+    # The scan is in metres, but the manifest says cm: a 1.9 cm person.
     write_generic_subject(tmp_path, "s", manifest={"units": "cm", "up": "y"})
+    with pytest.raises(InputError) as err:
+        to_canonical(load_subject(tmp_path / "s"))
+    assert err.value.path == str(tmp_path / "s" / "subject.toml")
+    assert err.value.problem == ("declared units 'cm' give a 0.0186 m tall scan (along y); the scan looks like m; "
+                                 "fix `units` in subject.toml")
+
+
+def test_manifest_units_and_up_are_used_and_recorded(tmp_path):
+    write_generic_subject(tmp_path, "s", manifest={"units": "cm", "up": "y"}, scale=100.0)
     canonical = to_canonical(load_subject(tmp_path / "s"))
     assert canonical.provenance["units"] == "cm" and canonical.provenance["units_from"] == "declared"
     assert canonical.provenance["up_from"] == "declared"
-    assert np.ptp(canonical.scan.vertices[:, 1]) == pytest.approx(FULL_HEIGHT / 100)
+    assert np.ptp(canonical.scan.vertices[:, 1]) == pytest.approx(FULL_HEIGHT)
     # And a z-up declaration on a z-up, mm file gives the same canonical subject as the plain one.
     write_generic_subject(tmp_path, "z", manifest={"units": "mm", "up": "z"}, scale=1000.0, up="z")
     write_generic_subject(tmp_path, "plain")

@@ -140,6 +140,7 @@ def test_smpl_params(tmp_path, smpl_model_file):
     ({"body": {"model": "star"}}, "body.model 'star' is not one of anny, smplx, smpl, mesh"),
     ({"body": {"mesh": None}}, "body.model = 'mesh' needs body.mesh"),
     ({"body": {"params": "p.npz"}}, "body.params is not used with body.model = 'mesh'"),
+    ({"body": {"model": "smpl"}}, "for a body given only as a mesh use body.model = 'mesh' with body.mesh"),
     ({"units": "inch"}, "units 'inch' is not one of m, cm, mm"),
     ({"up": "x"}, "up 'x' is not 'y' or 'z'"),
     ({"scan": None}, "missing [scan] table"),

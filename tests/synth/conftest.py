@@ -7,7 +7,7 @@ import os
 import pytest
 import trimesh
 
-from datagen.synth.generate import SynthOptions, synthesize_dataset
+from datagen.synth.generate import SynthOptions, parse_defects, synthesize_dataset
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 # A small atlas and a coarser shell: the tests look at layout and geometry, not at detail.
@@ -27,6 +27,14 @@ def defect_subject(tmp_path_factory):
     """Subject 0 of seed 0 again, with every defect: the same body, garments and texture as clean_dataset's first."""
     out = tmp_path_factory.mktemp("synth_defects")
     synthesize_dataset(out, 1, 0, dataclasses.replace(SMALL, defects=("holes", "fragments", "non_manifold")))
+    return out / "synth_0000"
+
+
+@pytest.fixture(scope="session")
+def realistic_subject(tmp_path_factory):
+    """Subject 0 of seed 0 with `--defects all`: the traits of real scans that still load and bake."""
+    out = tmp_path_factory.mktemp("synth_realistic")
+    synthesize_dataset(out, 1, 0, dataclasses.replace(SMALL, defects=tuple(sorted(parse_defects("all")))))
     return out / "synth_0000"
 
 

@@ -125,7 +125,8 @@ def test_bad_options_are_config_errors(tmp_path):
         SynthOptions(defects=("cracks",))
     with pytest.raises(ConfigError, match="unknown scan defect"):
         parse_defects("holes,cracks")
-    assert parse_defects("all") == {"holes", "fragments", "non_manifold"}
+    assert parse_defects("all") == {"holes", "fragments", "non_manifold", "seams", "normals", "self_intersecting",
+                                    "units_cm"}
     assert parse_defects("non-manifold") == {"non_manifold"} and parse_defects("none") == set()
     with pytest.raises(ConfigError, match="count"):
         synthesize_dataset(tmp_path, 0, 0)

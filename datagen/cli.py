@@ -5,16 +5,18 @@ User mistakes (DatagenError) become one line on stderr and exit code 2, never a 
 
 from __future__ import annotations
 
+import functools
 import sys
 from pathlib import Path
 from typing import Annotated, Literal
 
 import typer
 
-from datagen.cli_common import fail, parse_numbers, print_error, run_app, version_option
+from datagen.core.cli_common import fail, parse_numbers, print_error, run_app, version_option
 from datagen.fit.align import AlignSettings
 from datagen.render.pipeline import BACKENDS
 from datagen.render.preview import SHEET_COLUMNS, THUMB_SIZE
+from datagen.run.settings import BakeSettings
 from datagen.subjects.canonical import DEFAULT_FIT_TOLERANCE_M
 from datagen.synth.generate import SynthOptions
 
@@ -43,6 +45,40 @@ SmplxDirOption = Annotated[Path | None, typer.Option(
 AllowOutsideOption = Annotated[bool, typer.Option(
     "--allow-outside-inputs", help="Read subject files that resolve outside the dataset folder ('..', absolute "
     "paths, symlinks), refused by default (docs/layouts.md).")]
+
+
+# How every batch command (bake, render, align) runs its subjects (one way in: datagen.run.engine.EngineOptions,
+# which checks them; the same Executor behind all three).
+EngineOption = Annotated[Literal["local", "dask"], typer.Option(
+    "--engine", help="local (a process pool on this machine) | dask (Dask distributed, see docs/scale-out.md).")]
+WorkersOption = Annotated[int | None, typer.Option("--workers", min=1, help=(
+    "Worker processes, one subject each (default 1). With --engine dask: the processes of a local "
+    "cluster this command starts and stops."))]
+SchedulerOption = Annotated[str | None, typer.Option(
+    "--scheduler", help=("--engine dask: an existing cluster's scheduler, tcp://HOST:PORT or its --scheduler-file "
+                         "(else a local cluster)."))]
+GpuOption = Annotated[bool, typer.Option(
+    "--gpu", help="--engine dask: every subject asks for one GPU resource (workers: --resources GPU=1).")]
+RetriesOption = Annotated[int | None, typer.Option("--retries", min=0, help=(
+    "--engine dask: reruns of a subject whose worker died (default: the recipe's bake.retries; "
+    f"{BakeSettings.retries} for align)."))]
+
+
+def engine_options(engine: str, workers: int | None, scheduler: str | None, gpu: bool, retries: int | None,
+                   max_tasks_per_child: int | None = None):
+    """The batch commands' engine options, checked (a ConfigError: one line, exit 2) before any work."""
+    from datagen.run.engine import EngineOptions
+
+    return EngineOptions(engine, workers, scheduler, gpu, retries, max_tasks_per_child)
+
+
+def engine_events(echo):
+    """Print the Dask cluster a command runs on and every retry of a subject whose worker died."""
+    from datagen.run.engine import EngineEvents
+    from datagen.run.progress import cluster_lines, retry_line
+
+    return EngineEvents(on_cluster=lambda info: [echo(line) for line in cluster_lines(info)],
+                        on_retry=lambda task, error, attempt: echo(retry_line(task, error, attempt)))
 
 
 def subject_options(smplx_model: Path | None, smplx_dir: Path | None, **settings):
@@ -93,24 +129,17 @@ def bake_command(
     dataset: Annotated[Path, typer.Argument(help="Dataset folder (generic or THUman2.0 layout), or one subject.")],
     recipe: Annotated[Path, typer.Option("--recipe", help="Recipe TOML, e.g. render_configs/tiny.toml.")],
     out: Annotated[Path, typer.Option("--out", help="Shard folder to write (or to resume).")],
-    workers: Annotated[int | None, typer.Option("--workers", min=1, help=(
-        "Worker processes, one subject each (default 1). With --engine dask: the processes of a local "
-        "cluster this command starts and stops."))] = None,
+    workers: WorkersOption = None,
     allow_failures: Annotated[bool, typer.Option(
         "--allow-failures", help="Exit 0 even when some subjects failed (they are listed in the manifest).")] = False,
     max_tasks_per_child: Annotated[int | None, typer.Option("--max-tasks-per-child", min=1, help=(
         "Replace a worker process after this many subjects (default: the recipe's bake.recycle_after)."))] = None,
     log: Annotated[Path | None, typer.Option(
         "--log", help="Run log (times, hosts); default: OUT.bake-log.jsonl beside the folder.")] = None,
-    engine: Annotated[Literal["local", "dask"], typer.Option(
-        "--engine", help="local (a process pool on this machine) | dask (Dask distributed, see docs/scale-out.md).")] = "local",
-    scheduler: Annotated[str | None, typer.Option(
-        "--scheduler", help=("--engine dask: an existing cluster's scheduler, tcp://HOST:PORT or its --scheduler-file "
-                             "(else a local cluster)."))] = None,
-    gpu: Annotated[bool, typer.Option(
-        "--gpu", help="--engine dask: every subject asks for one GPU resource (workers: --resources GPU=1).")] = False,
-    retries: Annotated[int | None, typer.Option("--retries", min=0, help=(
-        "--engine dask: reruns of a subject whose worker died (default: the recipe's bake.retries)."))] = None,
+    engine: EngineOption = "local",
+    scheduler: SchedulerOption = None,
+    gpu: GpuOption = False,
+    retries: RetriesOption = None,
     smplx_model: SmplxModelOption = None,
     smplx_dir: SmplxDirOption = None,
     allow_outside_inputs: AllowOutsideOption = False,
@@ -118,28 +147,24 @@ def bake_command(
     """Render and sample every subject into one checksummed shard each, then write manifest.json."""
     from rich.markup import escape
 
-    if engine == "local" and (scheduler is not None or gpu or retries is not None):
-        fail("--scheduler, --gpu and --retries need --engine dask")
-    if scheduler is not None and workers is not None:
-        fail("--workers starts a local cluster; with --scheduler the cluster's own workers bake")
+    run_on = engine_options(engine, workers, scheduler, gpu, retries, max_tasks_per_child)
+    from datagen.run.bake import bake
+
     options = subject_options(smplx_model, smplx_dir, allow_outside_inputs=allow_outside_inputs)
     statuses = []
     if engine == "dask":
-        from datagen.run.dask_bake import bake_on_dask
+        from datagen.run.engine import EngineEvents
         from datagen.run.progress import LiveProgress
 
         with LiveProgress() as live:
-            result = bake_on_dask(dataset, recipe, out, scheduler=scheduler, workers=workers or 1, gpu=gpu,
-                                  retries=retries, recycle_after=max_tasks_per_child, log_path=log,
-                                  on_cluster=live.cluster, on_plan=live.plan, on_submit=live.submitted,
-                                  on_retry=live.retry, on_status=lambda s: (statuses.append(s), live.finished(s)),
-                                  subject_options=options)
+            result = bake(dataset, recipe, out, engine=run_on, log_path=log,
+                          events=EngineEvents(live.cluster, live.submitted, live.retry), on_plan=live.plan,
+                          on_status=lambda s: (statuses.append(s), live.finished(s)), subject_options=options)
         typer.echo(live.tally.summary())
         warn_mesh_fallbacks(statuses)
         _bake_outcome(result, allow_failures)
         return
-    from datagen.progress_bar import progress_bar
-    from datagen.run.bake import bake
+    from datagen.core.progress_bar import progress_bar
 
     with progress_bar("{task.fields[last]}") as progress:
         bar = progress.add_task("baking", total=None, last="")
@@ -157,8 +182,8 @@ def bake_command(
                 progress.console.print(f"[red]failed[/red] {escape(f'{status.subject_id}: {status.error}')}",
                                        markup=True, highlight=False)
 
-        result = bake(dataset, recipe, out, workers=workers or 1, max_tasks_per_child=max_tasks_per_child,
-                      log_path=log, on_plan=on_plan, on_status=on_status, subject_options=options)
+        result = bake(dataset, recipe, out, engine=run_on, log_path=log, on_plan=on_plan, on_status=on_status,
+                      subject_options=options)
     warn_mesh_fallbacks(statuses)
     _bake_outcome(result, allow_failures)
 
@@ -199,18 +224,22 @@ def render_command(
     smplx_model: SmplxModelOption = None,
     smplx_dir: SmplxDirOption = None,
     allow_outside_inputs: AllowOutsideOption = False,
-    workers: Annotated[int, typer.Option("--workers", min=1, help=(
-        "Worker processes, one subject each, as for bake."))] = 1,
+    workers: WorkersOption = None,
+    engine: EngineOption = "local",
+    scheduler: SchedulerOption = None,
+    gpu: GpuOption = False,
+    retries: RetriesOption = None,
 ) -> None:
     """Render every view of every subject to loose files (PNG, OpenEXR, JSON); exit 1 if any subject failed."""
     from rich.markup import escape
 
-    from datagen.progress_bar import progress_bar
-    from datagen.recipe import load_recipe
-    from datagen.render.batch import count_views, render_path
-    from datagen.shards.atomic import check_output_folder
+    from datagen.core.atomic import check_output_folder
+    from datagen.core.progress_bar import progress_bar
+    from datagen.run.recipe import load_recipe
+    from datagen.run.render_batch import count_views, render_path
     from datagen.subjects.load import discover
 
+    run_on = engine_options(engine, workers, scheduler, gpu, retries)
     check_output_folder(out)
     parsed = load_recipe(recipe)
     picked = None if views is None else list(parse_numbers(views, "--views", int))
@@ -239,8 +268,9 @@ def render_command(
                                        highlight=False)  # escaped: an error may quote a TOML table, e.g. "[body]"
 
         options = subject_options(smplx_model, smplx_dir, allow_outside_inputs=allow_outside_inputs)
+        echo = functools.partial(progress.console.print, markup=False, highlight=False)
         summaries = render_path(path, parsed, out, backend=backend, views=picked, on_subject=on_subject,
-                                subject_options=options, workers=workers)
+                                subject_options=options, engine=run_on, events=engine_events(echo))
     warn_mesh_fallbacks(summaries)
     typer.echo(f"{sum(s.ok for s in summaries)} of {len(summaries)} subjects rendered -> {out}")
     if failed:
@@ -308,8 +338,11 @@ def align_command(
     smplx_model: SmplxModelOption = None,
     smplx_dir: SmplxDirOption = None,
     allow_outside_inputs: AllowOutsideOption = False,
-    workers: Annotated[int, typer.Option("--workers", min=1, help=(
-        "Worker processes, one subject each, as for bake."))] = 1,
+    workers: WorkersOption = None,
+    engine: EngineOption = "local",
+    scheduler: SchedulerOption = None,
+    gpu: GpuOption = False,
+    retries: RetriesOption = None,
 ) -> None:
     """Align each body fit to its scan (Mitsuba silhouettes + 3D term); refuse fits that get worse.
 
@@ -317,10 +350,11 @@ def align_command(
     """
     from dataclasses import replace
 
+    from datagen.core.atomic import check_output_folder
     from datagen.fit.align import quick_settings
-    from datagen.fit.align_dataset import RESULTS, align_dataset, exit_code, outcome, summary_entry
-    from datagen.shards.atomic import check_output_folder
+    from datagen.run.align_batch import RESULTS, align_dataset, exit_code, outcome, summary_entry
 
+    run_on = engine_options(engine, workers, scheduler, gpu, retries)
     check_output_folder(out)
     settings = replace(quick_settings() if quick else AlignSettings(), pose=pose, seed=seed)
 
@@ -331,7 +365,7 @@ def align_command(
         typer.echo(f"{s['id']}: {s['status']}" + (f" ({figures})" if figures else "")
                    + (f": {s['message']}" if s["message"] else ""))
 
-    statuses = align_dataset(dataset, out, settings, progress=report, workers=workers,
+    statuses = align_dataset(dataset, out, settings, progress=report, engine=run_on, events=engine_events(typer.echo),
                              subject_options=subject_options(smplx_model, smplx_dir,
                                                              allow_outside_inputs=allow_outside_inputs))
     warn_mesh_fallbacks(statuses)

@@ -31,11 +31,11 @@ from scipy.spatial.transform import Rotation
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
+from datagen.core.camera import Camera, framing_half_height  # noqa: E402
 from datagen.fit.align import AlignSettings, FitLevel, align_body, quick_settings  # noqa: E402
-from datagen.fit.perturb import PerturbSettings, perturb_fit  # noqa: E402
 from datagen.fit.selfcalib import SelfCalibSettings, selfcalibrate  # noqa: E402
 from datagen.fit.silhouette import SilhouetteRenderer  # noqa: E402
-from datagen.render.camera import Camera, framing_half_height  # noqa: E402
+from datagen.sample.perturb import PerturbSettings, perturb_fit  # noqa: E402
 from datagen.subjects.anny_body import joint_index  # noqa: E402
 from datagen.subjects.canonical import to_canonical  # noqa: E402
 from datagen.subjects.load import load_subject  # noqa: E402

@@ -30,14 +30,14 @@ import trimesh
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from datagen.recipe import Recipe, load_recipe  # noqa: E402
+from datagen.core import encode  # noqa: E402
 from datagen.run.bake import bake  # noqa: E402
 from datagen.run.executor import SerialExecutor  # noqa: E402
+from datagen.run.recipe import Recipe, load_recipe  # noqa: E402
 from datagen.sample.body_features import body_features  # noqa: E402
 from datagen.sample.labels import inside_labels  # noqa: E402
 from datagen.sample.settings import SampleSettings  # noqa: E402
 from datagen.sample.subject_samples import sample_subject  # noqa: E402
-from datagen.shards import encode  # noqa: E402
 from datagen.shards.reader import ShardDataset  # noqa: E402
 from datagen.shards.writer import ShardView, ShardWriter  # noqa: E402
 from datagen.subjects.record import ScanMesh  # noqa: E402

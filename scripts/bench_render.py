@@ -99,9 +99,9 @@ def load(path: Path):
 
 # --- one measured case, run in its own process --------------------------------------------------------
 def case(subject_path: str, backend: str, shaded: bool, views: int, size: int) -> dict:
-    from datagen.recipe import load_recipe
     from datagen.render.pipeline import make_renderer
     from datagen.render.views import plan_views
+    from datagen.run.recipe import load_recipe
 
     recipe = load_recipe(ROOT / "render_configs" / "thuman360.toml")
     recipe = replace(recipe, render=replace(recipe.render, width=size, height=size))
@@ -136,8 +136,8 @@ def run_case(*args) -> dict:
 # --- a whole subject, encoded and written --------------------------------------------------------------
 def full_subject(subject_path: Path, views: int | None) -> dict:
     """`datagen render` on one subject at thuman360 (load, render, encode and write on its background thread)."""
-    from datagen.recipe import load_recipe
-    from datagen.render.batch import render_one
+    from datagen.run.recipe import load_recipe
+    from datagen.run.render_batch import render_one
     from datagen.subjects.load import discover
 
     recipe = load_recipe(ROOT / "render_configs" / "thuman360.toml")
@@ -160,8 +160,8 @@ def full_subject(subject_path: Path, views: int | None) -> dict:
 
 # --- many subjects in one process ----------------------------------------------------------------------
 def memory_growth(dataset: Path, rounds: int, views: int) -> list[float]:
-    from datagen.recipe import load_recipe
     from datagen.render.pipeline import render_subject
+    from datagen.run.recipe import load_recipe
     from datagen.subjects.load import discover
 
     recipe = load_recipe(ROOT / "render_configs" / "preview.toml")
@@ -187,9 +187,9 @@ def rel_rms(image, reference, mask) -> float:
 
 def noise_case(subject_path: str, ref_spp: int, crops: str) -> dict:
     """One subject: reference, old and new renders of NOISE_VIEWS; errors; per-view times in one process."""
-    from datagen.recipe import load_recipe
     from datagen.render.pipeline import make_renderer
     from datagen.render.views import plan_views
+    from datagen.run.recipe import load_recipe
 
     recipe = load_recipe(ROOT / "render_configs" / "thuman360.toml")
     subject = load(Path(subject_path))

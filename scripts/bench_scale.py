@@ -37,11 +37,11 @@ from distributed import Client
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from datagen.recipe import load_recipe  # noqa: E402
 from datagen.run.bake import bake  # noqa: E402
 from datagen.run.dask_bake import bake_on_dask  # noqa: E402
 from datagen.run.dask_cluster import local_cluster  # noqa: E402
 from datagen.run.dask_executor import DaskExecutor  # noqa: E402
+from datagen.run.recipe import load_recipe  # noqa: E402
 
 THUMAN_SUBJECTS = 526
 # docs/benchmarks.md, "Baking": one 360-view subject at paper settings, 1 process on this 2-core machine.

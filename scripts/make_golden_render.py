@@ -20,8 +20,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from datagen.shards.atomic import atomic_write_bytes  # noqa: E402
-from datagen.shards.encode import encode_npz  # noqa: E402
+from datagen.core.atomic import atomic_write_bytes  # noqa: E402
+from datagen.core.encode import encode_npz  # noqa: E402
 from tests.render.fixtures import GOLDEN_RENDER, GOLDEN_VARIATION, GOLDEN_VIEWS, golden_renders  # noqa: E402
 
 REFERENCE_SEEDS = range(1000, 1000 + 96)  # the test draws its seeds from 5000 on: independent of these

@@ -24,10 +24,10 @@ import bench_align as B  # noqa: E402
 import numpy as np  # noqa: E402
 from PIL import Image  # noqa: E402
 
+from datagen.core.camera import Camera, framing_half_height  # noqa: E402
 from datagen.fit.displacement import unit_vertex_normals  # noqa: E402
 from datagen.fit.selfcalib import SelfCalibSettings, selfcalibrate  # noqa: E402
 from datagen.fit.silhouette import SilhouetteRenderer  # noqa: E402
-from datagen.render.camera import Camera, framing_half_height  # noqa: E402
 
 
 def main() -> None:

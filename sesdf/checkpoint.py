@@ -10,8 +10,7 @@ from pathlib import Path
 
 import torch
 
-from datagen.errors import InputError
-from datagen.shards.atomic import atomic_file, atomic_write_bytes
+from datagen.api import InputError, atomic_file, atomic_write_bytes
 from sesdf.config import SesdfConfig, config_from_toml_text
 
 PATTERN = re.compile(r"^step_(\d{8,})\.pt$")

@@ -10,9 +10,7 @@ from typing import Annotated, Literal
 
 import typer
 
-from datagen.cli_common import fail, parse_numbers, run_app, version_option
-from datagen.errors import DatagenError
-from datagen.shards.atomic import check_output_folder
+from datagen.api import DatagenError, check_output_folder, fail, parse_numbers, run_app, version_option
 from sesdf.config import DEFAULT_PRESET, EVAL_BODY_FITS, EVAL_MODES, PRESETS
 
 app = typer.Typer(

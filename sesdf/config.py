@@ -14,8 +14,7 @@ from pathlib import Path
 
 import tomli_w
 
-from datagen.errors import ConfigError
-from datagen.recipe import parse_dataclass
+from datagen.api import ConfigError, parse_dataclass, read_toml
 
 PRESET_DIR = Path(__file__).parent / "configs"
 PRESETS = ("tiny", "light", "paper")
@@ -248,15 +247,6 @@ class SesdfConfig:
         return tomli_w.dumps(self.to_dict())
 
 
-def _read_toml(path: Path) -> dict:
-    if not path.is_file():
-        raise ConfigError("config file not found", path)
-    try:
-        return tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ConfigError(f"not valid TOML ({e})", path) from None
-
-
 def merge_tables(base: dict, override: dict) -> dict:
     """`override` on top of `base`, section by section (a key in override replaces the one in base)."""
     out = dict(base)
@@ -279,12 +269,12 @@ def load_config(
     if preset not in PRESETS:
         raise ConfigError(f"unknown preset '{preset}' (known: {', '.join(PRESETS)})")
     preset_path = PRESET_DIR / f"{preset}.toml"
-    table = _read_toml(preset_path)
+    table = read_toml(preset_path)
     table.setdefault("name", preset)
     where = str(preset_path)
     if path is not None:
         path = Path(path)
-        table = merge_tables(table, _read_toml(path))
+        table = merge_tables(table, read_toml(path))
         where = str(path)
     if overrides:
         table = merge_tables(table, overrides)

@@ -1,4 +1,4 @@
-"""Shard stream -> training batches, through `datagen.shards.reader.ShardDataset` only (the shard contract).
+"""Shard stream -> training batches, through `datagen.api.ShardDataset` only (the shard contract).
 
 - The shard files are split into `max(workers, 1)` streams (stream i: shards i, i + W, ...); each stream is
   read by its own worker process, which opens the dataset itself (readers opened before a fork break).
@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from datagen.errors import DatagenError, InputError
+from datagen.api import DatagenError, InputError
 from sesdf.augment import prepare_view
 from sesdf.config import SesdfConfig
 from sesdf.occlusion import view_gaps
@@ -40,7 +40,7 @@ ARRAY_KEYS = (
 
 def open_dataset(shards: str | Path):
     """The shard reader (imported late: the trainer's tests of model code need no shards)."""
-    from datagen.shards.reader import ShardDataset
+    from datagen.api import ShardDataset
 
     shards = Path(shards)
     if not shards.exists():

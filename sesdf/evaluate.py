@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.errors import InputError
+from datagen.api import InputError
 from sesdf.checkpoint import atomic_write_text
 from sesdf.config import EvalConfig, ReconstructConfig
 from sesdf.data import open_dataset, perturbed_fit_count

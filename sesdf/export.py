@@ -10,8 +10,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from datagen.errors import InputError
-from datagen.shards.atomic import atomic_write_bytes
+from datagen.api import InputError, atomic_write_bytes
 from sesdf.checkpoint import atomic_write_text
 from sesdf.data import open_dataset
 from sesdf.evaluate import nearest_views

@@ -21,7 +21,7 @@ import igl
 import numpy as np
 from scipy.spatial import cKDTree
 
-from datagen.sample.surface import face_areas_and_normals, sample_surface, vertex_normals
+from datagen.api import face_areas_and_normals, sample_surface, vertex_normals
 
 CM = 100.0
 

@@ -12,9 +12,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from datagen.render.camera import Camera
-from datagen.sample.surface import face_areas_and_normals
-from datagen.shards.atomic import atomic_write_bytes
+from datagen.api import Camera, atomic_write_bytes, face_areas_and_normals
 from sesdf.occlusion import nearest_hits
 
 
@@ -107,8 +105,7 @@ def result_picture(
 def preview_file(mesh: str | Path, shards: str | Path, subject: str, out: str | Path, yaws: tuple[float, ...],
                  size: int) -> Path:  # fmt: skip
     """The `sesdf preview` command."""
-    from datagen.errors import InputError
-    from datagen.subjects.meshio import read_mesh_geometry
+    from datagen.api import InputError, read_mesh_geometry
     from sesdf.data import open_dataset
     from sesdf.evaluate import nearest_views
 

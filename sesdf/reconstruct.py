@@ -17,10 +17,7 @@ import numpy as np
 import torch
 from skimage import measure
 
-from datagen.errors import InputError
-from datagen.render.camera import Camera, framing_half_height
-from datagen.sample.body_features import body_features
-from datagen.shards.atomic import atomic_write_bytes
+from datagen.api import Camera, InputError, atomic_write_bytes, body_features, framing_half_height
 from sesdf.augment import prepare_view
 from sesdf.checkpoint import checkpoint_config, load_checkpoint
 from sesdf.config import ReconstructConfig, SesdfConfig
@@ -28,7 +25,7 @@ from sesdf.model import SeSDFNet
 from sesdf.occlusion import view_gaps
 
 if TYPE_CHECKING:
-    from datagen.fit.selfcalib import SelfCalibSettings
+    from datagen.api import SelfCalibSettings
 
 
 @dataclass(frozen=True)
@@ -248,13 +245,11 @@ def reconstruct_files(
     file that self-calibration wrote (None when `cameras` were given or `self_calibrate` is off).
 
     Without `cameras`, the views are uncalibrated (SeSDF Sec. 3.3): each starts at datagen's framing at its
-    `initial_yaws` guess (default: spread evenly) and `datagen.fit.selfcalib` recovers its camera from its
+    `initial_yaws` guess (default: spread evenly) and `datagen.api.selfcalibrate` recovers its camera from its
     mask and the body fit; the cameras go to OUT's name + `.cameras.json`, in the renderer's records."""
     from dataclasses import replace
 
-    from datagen.fit.selfcalib import SelfCalibSettings, selfcalibrate, write_cameras
-    from datagen.subjects.meshio import read_mesh_geometry
-    from datagen.subjects.record import BodyFit
+    from datagen.api import BodyFit, SelfCalibSettings, read_mesh_geometry, selfcalibrate, write_cameras
 
     if len(images) != len(masks) or not images:
         raise InputError(f"give one --masks per --images (got {len(images)} images, {len(masks)} masks)")

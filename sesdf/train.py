@@ -19,7 +19,7 @@ from pathlib import Path
 
 import torch
 
-from datagen.errors import ConfigError, DatagenError
+from datagen.api import ConfigError, DatagenError
 from sesdf.checkpoint import (
     atomic_write_text,
     checkpoint_config,
@@ -329,6 +329,6 @@ def _progress(enabled: bool):
     """The rich progress bar, or None."""
     if not enabled:
         return None
-    from datagen.progress_bar import progress_bar
+    from datagen.api import progress_bar
 
     return progress_bar("{task.fields[info]}", bold=True)

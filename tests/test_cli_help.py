@@ -10,8 +10,8 @@ import typer
 from typer.testing import CliRunner
 
 from datagen.cli import app as datagen_app
-from datagen.cli_common import parse_numbers
-from datagen.errors import ConfigError
+from datagen.core.cli_common import parse_numbers
+from datagen.core.errors import ConfigError
 from sesdf.cli import app as sesdf_app
 
 APPS = {"datagen": datagen_app, "sesdf": sesdf_app}

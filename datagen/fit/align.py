@@ -14,11 +14,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from datagen.errors import InputError
+from datagen.core.camera import Camera, framing_half_height
+from datagen.core.errors import InputError
 from datagen.fit.adam import Adam
 from datagen.fit.body_params import (
-    DEFAULT_POSE_JOINTS,
-    AnnyPoseShape,
     ShapeFitter,
     Similarity,
     pose_shape_model,
@@ -26,7 +25,8 @@ from datagen.fit.body_params import (
 )
 from datagen.fit.scan_distance import ScanDistanceTerm, body_to_scan_distance
 from datagen.fit.silhouette import SilhouetteRenderer, hard_iou, step_seed
-from datagen.render.camera import Camera, framing_half_height
+from datagen.sample.perturb_settings import DEFAULT_POSE_JOINTS  # ICON's 12 (fit perturbation's too)
+from datagen.subjects.anny_pose import AnnyPoseShape
 from datagen.subjects.record import BodyFit
 
 

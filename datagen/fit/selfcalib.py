@@ -25,15 +25,17 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.errors import InputError
+from datagen.core.atomic import atomic_write_bytes
+from datagen.core.camera import Camera
+from datagen.core.errors import InputError
 from datagen.fit.adam import Adam
 from datagen.fit.align import FitLevel, level_renderer
-from datagen.fit.body_params import DEFAULT_POSE_JOINTS, AnnyPoseShape, ShapeFitter, pose_shape_model
+from datagen.fit.body_params import ShapeFitter, pose_shape_model
 from datagen.fit.displacement import SmoothOffsets, unit_vertex_normals
 from datagen.fit.silhouette import SilhouetteRenderer, hard_iou, resize_mask, step_seed
-from datagen.render.camera import Camera
-from datagen.shards.atomic import atomic_write_bytes
+from datagen.sample.perturb_settings import DEFAULT_POSE_JOINTS  # ICON's 12 (fit perturbation's too)
 from datagen.subjects.anny_body import anny_body
+from datagen.subjects.anny_pose import AnnyPoseShape
 from datagen.subjects.record import BodyFit, invert_similarity
 
 CAMERA_FIELDS = ("yaw_deg", "pitch_deg", "target_x", "target_y", "target_z", "log_half_height")

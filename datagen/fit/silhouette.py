@@ -22,8 +22,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from datagen.errors import InputError
-from datagen.render.camera import Camera
+from datagen.core.camera import Camera
+from datagen.core.errors import InputError
 
 # Stand-in eye distance in units of the view's half-height. Far enough that perspective is negligible
 # (see the module docstring), near enough that float32 ray offsets stay far below a pixel.

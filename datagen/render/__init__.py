@@ -21,7 +21,7 @@ __all__ = sorted(_LAZY)
 
 
 def __getattr__(name: str):
-    # Lazy, so that `import datagen.render.camera` (used by the shard reader and the trainer) stays light.
+    # Lazy, so that importing one module of the renderer (e.g. its settings, for a recipe) stays light.
     if name in _LAZY:
         import importlib
 

@@ -24,9 +24,9 @@ import time
 
 import numpy as np
 
-from datagen.errors import DatagenError
+from datagen.core.camera import Camera
+from datagen.core.errors import DatagenError
 from datagen.render.appearance import prepare_appearance, smooth_normals
-from datagen.render.camera import Camera
 from datagen.render.lighting import ENV_HEIGHT, environment_map, key_to_world
 from datagen.render.result import ViewRender, encode_rgb, geometry_aovs, repair_nonfinite
 from datagen.render.sky_exposure import bake_sky_exposure, baked_sky_integrator

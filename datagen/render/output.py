@@ -3,17 +3,17 @@
 Per view `view_NNNN` (`view_NNNN_vK` for further albedo variants):
   view_NNNN.rgb.png        uint8 sRGB, premultiplied over black
   view_NNNN.mask.png       8-bit anti-aliased coverage of the RGB samples: the same encoding and meaning as a
-                           shard's `mask.png` (datagen.shards.encode.encode_mask)
+                           shard's `mask.png` (datagen.core.encode.encode_mask)
   view_NNNN.aov_mask.png   0/255: the pixel centre sees the subject, i.e. where the AOVs are defined
   view_NNNN.{aov}.exr      each AOV the recipe lists (albedo RGB, normal XYZ as RGB, depth Y, position RGB);
-                           depth/position float32, albedo/normal half (datagen.shards.encode)
+                           depth/position float32, albedo/normal half (datagen.core.encode)
   view_NNNN.body_{mask.png,depth.exr,normal.exr}   with body_aovs
   view_NNNN.json           camera, variation values, conventions, file names: written LAST, so a view whose
                            JSON exists is complete (a crash leaves at most temporaries, never a torn file).
 Per subject, beside the views:
   subject.json             `source_to_canonical` (4x4: canonical = M @ source, as in a shard's subject.json), the
                            body model and the subject id; written before the views
-Every file is written under a temporary name and renamed into place (datagen.shards.atomic).
+Every file is written under a temporary name and renamed into place (datagen.core.atomic).
 """
 
 from __future__ import annotations
@@ -24,10 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.errors import OutputError
+from datagen.core.atomic import atomic_write_bytes
+from datagen.core.encode import encode_exr, encode_json, encode_mask, encode_png
+from datagen.core.errors import OutputError
 from datagen.render.result import ViewRender
-from datagen.shards.atomic import atomic_write_bytes
-from datagen.shards.encode import encode_exr, encode_json, encode_mask, encode_png
 
 SUBJECT_RECORD = "subject.json"
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 
-from datagen.errors import ConfigError
+from datagen.core.errors import ConfigError
 from datagen.render.result import ViewRender
 from datagen.render.views import ViewSpec, plan_views, select_views
 from datagen.subjects.record import Subject

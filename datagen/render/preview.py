@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
-from datagen.errors import InputError, OutputError
-from datagen.shards.atomic import atomic_write_bytes
-from datagen.shards.encode import encode_png
+from datagen.core.atomic import atomic_write_bytes
+from datagen.core.encode import encode_png
+from datagen.core.errors import InputError, OutputError
 
 OUTLINE_RGB = (60, 255, 90)
 SHEET_COLUMNS = 8  # views per subject, evenly spaced

@@ -30,9 +30,9 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from datagen.errors import DatagenError  # noqa: E402
+from datagen.core.camera import Camera  # noqa: E402
+from datagen.core.errors import DatagenError  # noqa: E402
 from datagen.render.appearance import smooth_normals  # noqa: E402
-from datagen.render.camera import Camera  # noqa: E402
 from datagen.render.colour import DEFAULT_GREY_SRGB, srgb_to_linear, to_uint8  # noqa: E402
 from datagen.render.lighting import irradiance  # noqa: E402
 from datagen.render.result import ViewRender, encode_rgb  # noqa: E402

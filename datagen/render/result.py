@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from datagen.render.camera import Camera
+from datagen.core.camera import Camera
 from datagen.render.colour import linear_to_srgb8
 
 

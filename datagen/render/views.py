@@ -6,14 +6,14 @@ view's values do not depend on which other views are rendered (`--views` picks a
 
 from __future__ import annotations
 
-import hashlib
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from datagen.errors import InputError
-from datagen.render.camera import Camera, framing_half_height, orbit_yaws
+from datagen.core.camera import Camera, framing_half_height, orbit_yaws
+from datagen.core.errors import InputError
+from datagen.core.seeding import subject_seed
 from datagen.render.variation import ViewVariation, draw_view_variations
 from datagen.subjects.record import Subject
 
@@ -26,11 +26,6 @@ class ViewSpec:
     pitch_deg: float
     camera: Camera
     variation: ViewVariation
-
-
-def subject_seed(subject_id: str) -> int:
-    """A stable 63-bit integer from the subject id (Python's hash() is salted per process)."""
-    return int.from_bytes(hashlib.sha256(subject_id.encode()).digest()[:8], "little") >> 1
 
 
 def subject_height(subject: Subject) -> float:

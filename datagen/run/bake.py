@@ -1,15 +1,16 @@
 """`datagen bake`: every subject of a dataset into one shard each, resumable, then the manifest.
 
-Resume means "skip what has its completion marker" (the shard's index), never "continue from the last
-index": a rerun after a crash bakes exactly the missing subjects, and since every subject's bytes
-depend only on (subject, recipe, seed), the folder ends byte-identical to an uninterrupted bake.
+Resume means "skip what has its completion marker" (the shard's index, written last; its tar is checked
+against the SHA-256 it records), never "continue from the last index": the rule of every batch command
+(datagen.run.subject_loop). A rerun after a crash bakes exactly the missing and the failed subjects, and since
+every subject's bytes depend only on (subject, recipe, seed), the folder ends byte-identical to an
+uninterrupted bake. Subjects run on the Executor of datagen.run.engine (`--engine local|dask`).
 Times, host names and process ids go to the run log beside the folder, never into it.
 """
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import fcntl
 import json
 import os
@@ -19,14 +20,16 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from datagen.errors import ConfigError, InputError, OutputError
-from datagen.fit.perturb import check_perturb_joints
-from datagen.recipe import Recipe, load_recipe
-from datagen.run.executor import Executor, LocalPoolExecutor
-from datagen.run.subject_loop import SubjectStatus, crash_status
-from datagen.run.worker import SubjectTask, bake_subject
-from datagen.shards import encode, layout
-from datagen.shards.atomic import check_output_folder, remove_stale_temporaries
+from datagen.core import encode
+from datagen.core.atomic import check_output_folder, remove_stale_temporaries
+from datagen.core.errors import ConfigError, InputError, OutputError
+from datagen.run.engine import EngineEvents, EngineOptions, open_executor
+from datagen.run.executor import Executor
+from datagen.run.recipe import Recipe, load_recipe
+from datagen.run.subject_loop import SubjectStatus, SubjectTask, map_subjects
+from datagen.run.worker import bake_subject
+from datagen.sample.perturb import check_perturb_joints
+from datagen.shards import layout
 from datagen.shards.manifest import build_manifest, shard_entry, write_manifest
 from datagen.shards.verify import file_sha256
 from datagen.subjects.prepare import SubjectOptions
@@ -80,14 +83,17 @@ def bake(
     *,
     workers: int = 1,
     max_tasks_per_child: int | None = None,  # None: the recipe's [bake] recycle_after (0 there: never)
-    executor: Executor | None = None,
+    engine: EngineOptions | None = None,  # None: the local engine with `workers` and `max_tasks_per_child`
+    events: EngineEvents | None = None,
+    executor: Executor | None = None,  # an executor built by the caller, used as it is
     log_path: str | Path | None = None,
     on_plan: Callable[[BakePlan], None] | None = None,
     on_status: Callable[[SubjectStatus], None] | None = None,
     subject_options: SubjectOptions | None = None,
 ) -> BakeResult:
     """subject_options: how subjects are loaded (body-model file, fit folder, tolerances); they travel in
-    every task, so they mean the same on pool and Dask workers."""
+    every task, so they mean the same on pool and Dask workers. The engine starts (a Dask cluster: its
+    workers checked, `events.on_cluster`) once this bake holds the folder's lock, before `on_plan`."""
     from datagen.subjects.load import discover
 
     recipe = bake_recipe(recipe)
@@ -101,7 +107,10 @@ def bake(
         raise InputError(f"two subjects share the id {duplicate!r}; shard names must be unique", dataset)
     out = Path(out)
     log = Path(log_path) if log_path is not None else default_log_path(out)
-    with _output_folder(out):
+    engine = engine or EngineOptions(workers=workers, recycle_after=max_tasks_per_child)
+    root = str(dataset.resolve() if dataset.is_dir() else dataset.resolve().parent)
+    with _output_folder(out), open_executor(engine, recipe.bake, dataset_root=root, out=out,
+                                            subject_options=subject_options, events=events, given=executor) as pool:
         remove_stale_temporaries(out)
         kept = {r.id: _kept_shard_problem(out, r.id, recipe) for r in refs if layout.index_path(out, r.id).is_file()}
         done = {sid for sid, problem in kept.items() if problem is None}
@@ -111,8 +120,7 @@ def bake(
         todo = [r for r in refs if r.id not in done]
         if on_plan is not None:
             on_plan(BakePlan(total=len(refs), done=len(done), damaged=tuple(sorted(damaged))))
-        root = str(dataset.resolve() if dataset.is_dir() else dataset.resolve().parent)
-        tasks = [SubjectTask(r.id, str(r.path.resolve()), str(out.resolve()), recipe, root, subject_options)
+        tasks = [SubjectTask(r.id, str(r.path.resolve()), str(out.resolve()), root, subject_options, recipe)
                  for r in todo]
         failures: dict[str, str] = {}
         with _run_log(log) as write_log:
@@ -128,20 +136,15 @@ def bake(
             )
             for sid, problem in sorted(damaged.items()):
                 write_log({"event": "damaged", "subject_id": sid, "problem": problem})
-            pool = executor
-            if pool is None:
-                recycle = recipe.bake.recycle_after if max_tasks_per_child is None else max_tasks_per_child
-                pool = LocalPoolExecutor(workers, recycle or None, with_attempts=with_attempts)
-            with pool:
-                for status in pool.map(bake_subject, tasks, on_crash=crash_status):
-                    write_log({"event": "subject", **status.__dict__})
-                    if on_status is not None:
-                        on_status(status)
-                    if status.state == "output_error":
-                        write_log({"event": "stopped", "error": status.error})
-                        raise OutputError(status.error or "cannot write the output")
-                    if not status.ok:
-                        failures[status.subject_id] = status.error or "unknown error"
+            for status in map_subjects(bake_subject, tasks, pool):
+                write_log({"event": "subject", **status.__dict__})
+                if on_status is not None:
+                    on_status(status)
+                if status.state == "output_error":
+                    write_log({"event": "stopped", "error": status.error})
+                    raise OutputError(status.error or "cannot write the output")
+                if not status.ok:
+                    failures[status.subject_id] = status.error or "unknown error"
             remove_stale_temporaries(out)  # a worker that died mid-write left its temporary behind
             shards = [shard_entry(out, _read_index(out, sid)) for sid in sorted(ids) if sid not in failures]
             manifest = build_manifest(recipe, dataset.resolve().name, ids, shards, failures)
@@ -153,11 +156,6 @@ def bake(
     return BakeResult(
         out, manifest_path, log, len(refs), len(done), len(todo) - len(failures), failures, sorted(damaged)
     )
-
-
-def with_attempts(status: SubjectStatus, attempts: int) -> SubjectStatus:
-    """The status with the number of runs it took (an executor reruns a subject whose worker died)."""
-    return dataclasses.replace(status, attempts=attempts)
 
 
 def _read_index(out: Path, subject_id: str) -> dict:

@@ -15,7 +15,7 @@ from pathlib import Path
 import dask
 from distributed import Client, LocalCluster
 
-from datagen.errors import OutputError
+from datagen.core.errors import OutputError
 from datagen.run.dask_executor import ClusterError
 from datagen.shards.manifest import package_versions
 

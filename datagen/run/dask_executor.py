@@ -33,7 +33,7 @@ from typing import Any, TypeVar
 from distributed import Client, KilledWorker, WorkerPlugin
 from distributed.core import Status
 
-from datagen.errors import DatagenError
+from datagen.core.errors import DatagenError
 
 T = TypeVar("T")
 R = TypeVar("R")

@@ -1,5 +1,6 @@
 """Live progress of a distributed bake on the client: subjects done / failed / running / retried, views/s,
-and the final summary. `BakeTally` counts (plain, testable); `LiveProgress` draws it with rich."""
+and the final summary. `BakeTally` counts (plain, testable); `LiveProgress` draws it with rich.
+`cluster_lines` and `retry_line` are what every batch command prints of its Dask cluster."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import time
 from dataclasses import dataclass, field
 
 from datagen.run.bake import BakePlan
-from datagen.run.worker import SubjectStatus
+from datagen.run.subject_loop import SubjectStatus
 
 
 @dataclass
@@ -82,7 +83,7 @@ class LiveProgress:
         self._bar = None
 
     def __enter__(self) -> LiveProgress:
-        from datagen.progress_bar import progress_bar
+        from datagen.core.progress_bar import progress_bar
 
         self._progress = progress_bar("{task.fields[line]}", eta=False)
         self._progress.__enter__()
@@ -97,14 +98,8 @@ class LiveProgress:
         self._progress.console.print(text, markup=False, highlight=False)
 
     def cluster(self, info) -> None:
-        kind = "local cluster" if info.local else "cluster"
-        gpus = f", resources {info.resources}" if info.resources else ""
-        self.print(f"{kind} {info.scheduler}: {info.workers} workers, {info.threads} threads{gpus}")
-        if info.allowed_failures:
-            self.print(
-                f"note: this scheduler itself reruns a task up to {info.allowed_failures} times when its worker "
-                "dies, before datagen's retries count (see docs/scale-out.md)"
-            )
+        for line in cluster_lines(info):
+            self.print(line)
 
     def plan(self, plan: BakePlan) -> None:
         self.tally.plan(plan)
@@ -121,9 +116,7 @@ class LiveProgress:
 
     def retry(self, task, error: BaseException, attempt: int) -> None:
         self.tally.retry(task, error, attempt)
-        self.print(
-            f"retrying {task.subject_id} (attempt {attempt}): its worker died ({type(error).__name__})"
-        )
+        self.print(retry_line(task, error, attempt))
         self._refresh()
 
     def finished(self, status: SubjectStatus) -> None:
@@ -134,3 +127,18 @@ class LiveProgress:
 
     def _refresh(self) -> None:
         self._progress.update(self._bar, completed=self.tally.done, line=self.tally.line())
+
+
+def cluster_lines(info) -> list[str]:
+    """The cluster a command runs on (a ClusterInfo), and a note where its scheduler reruns tasks itself."""
+    kind = "local cluster" if info.local else "cluster"
+    gpus = f", resources {info.resources}" if info.resources else ""
+    lines = [f"{kind} {info.scheduler}: {info.workers} workers, {info.threads} threads{gpus}"]
+    if info.allowed_failures:
+        lines.append(f"note: this scheduler itself reruns a task up to {info.allowed_failures} times when its "
+                     "worker dies, before datagen's retries count (see docs/scale-out.md)")
+    return lines
+
+
+def retry_line(task, error: BaseException, attempt: int) -> str:
+    return f"retrying {task.subject_id} (attempt {attempt}): its worker died ({type(error).__name__})"

@@ -8,15 +8,11 @@ Dask) can run it; it never raises: a subject's failure comes back as a status wi
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
-from datagen.recipe import Recipe
-from datagen.run.subject_loop import SubjectStatus, run_subject
+from datagen.run.subject_loop import SubjectStatus, SubjectTask, run_subject
 from datagen.sample.subject_samples import sample_subject
 from datagen.shards.writer import ShardView, ShardWriter
-from datagen.subjects.prepare import SubjectOptions
 from datagen.subjects.record import Subject
 
 __all__ = ["PORTABLE_PROVENANCE", "SubjectStatus", "SubjectTask", "bake_subject", "shard_view"]
@@ -36,17 +32,8 @@ PORTABLE_PROVENANCE = (
 )
 
 
-@dataclass(frozen=True)
-class SubjectTask:
-    subject_id: str
-    path: str  # what datagen.subjects.prepare.prepare_subject takes
-    out_dir: str
-    recipe: Recipe
-    dataset_root: str  # stripped from error messages, so the manifest names no absolute path
-    options: SubjectOptions = field(default_factory=SubjectOptions)
-
-
 def bake_subject(task: SubjectTask) -> SubjectStatus:
+    """`task.settings` is the recipe; `task.out_dir` the shard folder."""
     return run_subject(task, _bake)
 
 
@@ -54,7 +41,7 @@ def _bake(subject: Subject, task: SubjectTask) -> dict:
     # Imported here: the spawned workers pay for the renderer, the parent process need not.
     from datagen.render.pipeline import render_subject
 
-    recipe = task.recipe
+    recipe = task.settings
     samples = sample_subject(subject, recipe.sample, recipe.seed, recipe.perturb)
     render = recipe.render
     options = (render.image_format, render.jpeg_quality, render.exr_compression)

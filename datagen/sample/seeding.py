@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from datagen.render.views import subject_seed  # the one stable subject hash (the renderer seeds views by it)
+from datagen.core.seeding import subject_seed  # the one stable subject hash (the renderer seeds views by it)
 from datagen.sample.settings import PERTURB_STREAM  # above every sample set's stream
 
 

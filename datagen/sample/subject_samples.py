@@ -12,10 +12,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from datagen.fit.perturb import perturb_fit
-from datagen.fit.perturb_settings import PerturbSettings
 from datagen.sample.body_features import BODY_NORMAL_METHOD, BODY_SDF_METHOD, body_features
 from datagen.sample.labels import LABEL_METHOD, inside_labels
+from datagen.sample.perturb import perturb_fit
+from datagen.sample.perturb_settings import PerturbSettings
 from datagen.sample.seeding import perturb_rng, sample_rng
 from datagen.sample.settings import SampleSettings
 from datagen.sample.surface import SurfaceSampler, vertex_normals
@@ -43,7 +43,7 @@ class PerturbedSamples:
     """One perturbed copy of the body fit and its body features at every sample set's points."""
 
     vertices: np.ndarray  # (Nb, 3) float64, the exact body's faces
-    values: dict  # what datagen.fit.perturb.perturb_fit drew (JSON-able)
+    values: dict  # what datagen.sample.perturb.perturb_fit drew (JSON-able)
     sets: list[dict[str, np.ndarray]]  # per sample set: BODY_FEATURE_KEYS only, float32
 
 
@@ -119,7 +119,7 @@ def sample_subject(
         "occupancy_labels": LABEL_METHOD,
         "body_sdf": BODY_SDF_METHOD,
         "body_normals": BODY_NORMAL_METHOD,
-        "rng": "numpy default_rng([recipe seed, datagen.render.views.subject_seed(id), sample set k])",
+        "rng": "numpy default_rng([recipe seed, datagen.core.seeding.subject_seed(id), sample set k])",
     }
     if perturb is None or not perturb.enabled:
         return SubjectSamples(sets=sets, info=info)
@@ -167,6 +167,6 @@ def _perturbed_info(perturb: PerturbSettings, perturbed: list[PerturbedSamples])
         "count": len(perturbed),
         "settings": dataclasses.asdict(perturb),
         "copies": [p.values for p in perturbed],
-        "rng": "numpy default_rng([recipe seed, datagen.render.views.subject_seed(id), 1000 + copy c])",
+        "rng": "numpy default_rng([recipe seed, datagen.core.seeding.subject_seed(id), 1000 + copy c])",
         "body_features": "as the exact fit's, at the same points (computed before the vertices are stored as float32)",
     }

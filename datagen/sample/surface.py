@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 
 # The scan's vertex normals (welded across seams, the source's own where it has them): one definition for
 # the sampler and the renderers, re-exported here for the sampler's callers.

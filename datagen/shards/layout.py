@@ -12,7 +12,7 @@ SHARDS/
                                                         (datagen.sample.subject_samples.BODY_FEATURE_KEYS)
     {id}/view_{i:04d}.rgb.png|jpg      shaded image, 8-bit sRGB
     {id}/view_{i:04d}.mask.png         anti-aliased coverage, 8-bit
-    {id}/view_{i:04d}.json             camera (datagen.render.camera.Camera.to_dict) + variation values
+    {id}/view_{i:04d}.json             camera (datagen.core.camera.Camera.to_dict) + variation values
     {id}/view_{i:04d}.{aov}.exr        optional float AOVs
   {id}.index.json          member offsets, sizes and SHA-256, the tar's size and SHA-256: the completion
                            marker, written after the tar is in place
@@ -21,8 +21,6 @@ SHARDS/
 from __future__ import annotations
 
 from pathlib import Path
-
-from datagen.subjects.ids import check_subject_id as check_subject_id  # the one rule (`inspect` uses it too)
 
 SHARD_FORMAT = "datagen-shard/1"
 MANIFEST_FORMAT = "datagen-shards/1"

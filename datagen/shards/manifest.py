@@ -8,9 +8,9 @@ import importlib.metadata
 import platform
 from pathlib import Path
 
-from datagen.recipe import Recipe
-from datagen.shards import encode, layout
-from datagen.shards.atomic import atomic_write_bytes
+from datagen.core import encode
+from datagen.core.atomic import atomic_write_bytes
+from datagen.shards import layout
 
 # Distributions whose version can change a shard's bytes.
 VERSIONED = (
@@ -56,9 +56,10 @@ def shard_entry(folder: Path, index: dict) -> dict:
 
 
 def build_manifest(
-    recipe: Recipe, dataset_name: str, subject_ids: list[str], shards: list[dict], failures: dict[str, str]
+    recipe, dataset_name: str, subject_ids: list[str], shards: list[dict], failures: dict[str, str]
 ) -> dict:
-    """`shards`: manifest entries of finished subjects; `failures`: subject id -> one-line error."""
+    """`shards`: manifest entries of finished subjects; `failures`: subject id -> one-line error. `recipe` is
+    the run's recipe (its `to_dict()`, `digest()` and `seed`; the pipeline layer defines it)."""
     by_id = {s["subject"]: s for s in shards}
     subjects = []
     for sid in sorted(subject_ids):

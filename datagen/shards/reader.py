@@ -14,9 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.errors import InputError
-from datagen.render.camera import Camera
-from datagen.shards import encode, layout
+from datagen.core import encode
+from datagen.core.camera import Camera
+from datagen.core.errors import InputError
+from datagen.shards import layout
 
 
 @dataclass(frozen=True)

@@ -7,9 +7,10 @@ import tarfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from datagen.errors import InputError
-from datagen.shards import encode, layout
-from datagen.shards.atomic import is_temporary
+from datagen.core import encode
+from datagen.core.atomic import is_temporary
+from datagen.core.errors import InputError
+from datagen.shards import layout
 
 _CHUNK = 1 << 20
 

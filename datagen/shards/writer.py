@@ -20,10 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.errors import OutputError
-from datagen.render.camera import Camera
-from datagen.shards import encode, layout
-from datagen.shards.atomic import atomic_write_bytes, fsync_directory, temporary_name
+from datagen.core import encode
+from datagen.core.atomic import atomic_write_bytes, fsync_directory, temporary_name
+from datagen.core.camera import Camera
+from datagen.core.errors import OutputError
+from datagen.core.ids import check_subject_id  # the one rule (`inspect` and `bake` use it too)
+from datagen.shards import layout
 
 
 @dataclass(frozen=True)
@@ -79,7 +81,7 @@ class ShardWriter:
         exr_compression: str = "zip",
     ):
         self.folder = Path(folder)
-        self.subject_id = layout.check_subject_id(subject_id)
+        self.subject_id = check_subject_id(subject_id)
         self.image_format = image_format
         self.jpeg_quality = jpeg_quality
         self.exr_compression = exr_compression

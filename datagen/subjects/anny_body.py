@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 
 # (x, y, z) -> (x, z, -y): z up becomes y up, facing -y becomes facing +z.
 ANNY_TO_YUP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])

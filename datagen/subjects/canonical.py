@@ -19,7 +19,7 @@ from pathlib import Path
 import igl
 import numpy as np
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 from datagen.subjects.anny_body import ANNY_TO_YUP
 from datagen.subjects.record import BodyFit, Subject, invert_similarity
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 
 OPT_IN = "--allow-outside-inputs"
 

@@ -10,13 +10,13 @@ dataset input). Unknown keys are errors naming the key. A bare scan file with a 
 from __future__ import annotations
 
 import json
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from datagen.errors import InputError
+from datagen.core.config import read_toml
+from datagen.core.errors import InputError
 from datagen.subjects import anny_body, smplx_fit
 from datagen.subjects.confine import Confinement, dataset_root
 from datagen.subjects.meshio import MESH_SUFFIXES, read_label_image, read_mesh_geometry, read_scan
@@ -66,11 +66,13 @@ def read_manifest(path: str | Path, confine: Confinement | None = None) -> Manif
         raise InputError("subject manifest not found", path)
     confine = confine or Confinement.under(dataset_root(path))
     confine.check(path, "subject manifest")
-    try:
-        text = path.read_text()
-        table = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise InputError(f"not valid {path.suffix.lstrip('.').upper()} ({e})", path) from None
+    if path.suffix.lower() == ".json":
+        try:
+            table = json.loads(path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise InputError(f"not valid JSON ({e})", path) from None
+    else:
+        table = read_toml(path, InputError, "subject manifest")
     _check_keys(table, "", path)
     scan, body = table.get("scan"), table.get("body")
     for name, section in (("scan", scan), ("body", body)):

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from rich.table import Table
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 from datagen.subjects.canonical import (
     canonical_transform,
     check_fit,

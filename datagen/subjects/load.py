@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 from datagen.subjects import generic, thuman
 from datagen.subjects.confine import Confinement, dataset_root
 from datagen.subjects.meshio import MESH_SUFFIXES

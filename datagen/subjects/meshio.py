@@ -17,7 +17,7 @@ import numpy as np
 import trimesh
 from PIL import Image, UnidentifiedImageError
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 from datagen.subjects.confine import Confinement
 from datagen.subjects.record import ScanMesh
 

@@ -15,9 +15,9 @@ import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from datagen.errors import ConfigError
+from datagen.core.errors import ConfigError
+from datagen.core.ids import check_subject_id
 from datagen.subjects.canonical import DEFAULT_FIT_TOLERANCE_M, DEFAULT_HEIGHT_TOLERANCE, to_canonical
-from datagen.subjects.ids import check_subject_id
 from datagen.subjects.load import SubjectRef, load_subject
 from datagen.subjects.record import Subject
 from datagen.subjects.smplx_fit import MESH_FALLBACK

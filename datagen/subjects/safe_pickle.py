@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 
 # (module without the numpy core prefix, name). "CORE" stands for numpy.core / numpy._core.
 _ALLOWED = {

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 
 # Flattened sizes; None = free length within the range below (shape and expression spaces, hand PCA).
 _SIZES: dict[str, dict[str, int | None]] = {

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 from datagen.subjects import smplx_fit
 from datagen.subjects.confine import Confinement
 from datagen.subjects.generic import check_body_cache

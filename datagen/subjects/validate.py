@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 from datagen.subjects import anny_body, smplx_fit
 from datagen.subjects.record import ScanMesh, Subject
 from datagen.subjects.topology import degenerate_face_mask, mesh_topology

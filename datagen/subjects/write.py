@@ -8,10 +8,8 @@ Every file is byte-deterministic: fixed float formatting, no timestamps (npz ent
 
 from __future__ import annotations
 
-import io
 import os
 import shutil
-import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +18,8 @@ import numpy as np
 import tomli_w
 from PIL import Image
 
-from datagen.errors import InputError
+from datagen.core.encode import encode_npz
+from datagen.core.errors import InputError
 
 SCAN_MESH = "scan.obj"
 SCAN_MTL = "scan.mtl"
@@ -116,7 +115,7 @@ def _write_files(
         doc["scan"]["regions"] = REGIONS
     doc["body"] = {"model": body.model, "mesh": BODY_MESH}
     if body.params is not None:
-        write_npz(folder / BODY_PARAMS, body.params)
+        (folder / BODY_PARAMS).write_bytes(encode_npz(body.params))  # fixed entry dates: same arrays, same bytes
         doc["body"]["params"] = BODY_PARAMS
     write_ply(folder / BODY_MESH, body.vertices, body.faces)
     if extra:
@@ -168,16 +167,6 @@ def write_ply(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
     rows = np.zeros(len(f), dtype=[("n", "u1"), ("i", "<i4", (3,))])
     rows["n"], rows["i"] = 3, f
     path.write_bytes(header + v.tobytes() + rows.tobytes())
-
-
-def write_npz(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
-    """Like np.savez, but with a fixed entry date so the same arrays give the same bytes."""
-    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_STORED) as zf:
-        for key in sorted(arrays):
-            buffer = io.BytesIO()
-            np.lib.format.write_array(buffer, np.asarray(arrays[key]), allow_pickle=False)
-            info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-            zf.writestr(info, buffer.getvalue())
 
 
 def write_png(path: Path, image: np.ndarray) -> None:

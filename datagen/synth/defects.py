@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 import igl
 import numpy as np
 
-from datagen.errors import ConfigError
+from datagen.core.errors import ConfigError
 from datagen.synth import mesh_ops
 
 DEFECTS = ("holes", "fragments", "non_manifold")  # the scan-geometry defects, applied here

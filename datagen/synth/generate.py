@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.errors import ConfigError, InputError
+from datagen.core.errors import ConfigError, InputError
 from datagen.subjects.write import BodyFiles, ScanFiles, is_complete, write_subject
 from datagen.synth import garments, mesh_ops, outfits, textures, tubes, uv
 from datagen.synth.bodies import PART, PARTS, Body, joint, random_body

@@ -1,6 +1,6 @@
 """Orthographic projection as a tensor op: the 4x4 from `Camera.ndc_calibration()` applied to points.
 
-The matrix comes from datagen/render/camera.py (the one camera model); this only multiplies it, batched,
+The matrix comes from datagen/core/camera.py (the one camera model); this only multiplies it, batched,
 so the trainer never re-derives a projection. Tested equal to `Camera.ndc(Camera.project(...))`.
 """
 

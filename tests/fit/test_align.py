@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 from datagen.fit.align import FitLevel, FitMetrics, align_body, refusal_reason
 from datagen.subjects.record import BodyFit
 from tests.fit.fixtures import figure_mesh, moved, tiny_settings
@@ -71,8 +71,9 @@ def test_alignment_and_selfcalibration_share_one_shape_model_choice():
     # pose_shape_model is the one place both fitters pick their pose/shape parameters; ShapeFitter steps them.
     from scipy.spatial.transform import Rotation
 
-    from datagen.fit.body_params import AnnyPoseShape, FixedShape, ShapeFitter, pose_shape_model
+    from datagen.fit.body_params import FixedShape, ShapeFitter, pose_shape_model
     from datagen.subjects.anny_body import anny_body
+    from datagen.subjects.anny_pose import AnnyPoseShape
 
     scan = figure_mesh()
     joints = np.array([[0.0, 0.2, 0.0], [0.0, 0.65, 0.0]])

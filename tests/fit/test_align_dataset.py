@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 from datagen.fit.align import FitLevel
-from datagen.fit.align_dataset import (
+from datagen.run.align_batch import (
     EXIT_FAILED,
     EXIT_REFUSED,
     align_dataset,

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from datagen.errors import ConfigError
-from datagen.fit.perturb import PerturbSettings, perturb_fit
-from datagen.recipe import parse_dataclass
+from datagen.core.errors import ConfigError
+from datagen.run.recipe import parse_dataclass
+from datagen.sample.perturb import PerturbSettings, perturb_fit
 from datagen.subjects.anny_body import anny_body, pose_slot
 from datagen.subjects.record import BodyFit
 from tests.fit.fixtures import figure_mesh

@@ -4,11 +4,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from datagen.errors import InputError
+from datagen.core.camera import Camera
+from datagen.core.errors import InputError
 from datagen.fit.align import FitLevel
 from datagen.fit.selfcalib import SelfCalibSettings, selfcalibrate, write_cameras
 from datagen.fit.silhouette import SilhouetteRenderer
-from datagen.render.camera import Camera
 from datagen.subjects.record import BodyFit
 from tests.fit.fixtures import figure_mesh
 

@@ -3,8 +3,8 @@ import pytest
 import trimesh
 from scipy.spatial import ConvexHull
 
+from datagen.core.camera import Camera
 from datagen.fit.silhouette import STANDIN_DISTANCE, SilhouetteRenderer, standin_camera
-from datagen.render.camera import Camera
 
 
 @pytest.mark.parametrize("yaw,pitch,half", [(0, 0, 1.0), (37, 12, 0.8), (250, -20, 1.3)])

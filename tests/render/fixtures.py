@@ -160,7 +160,7 @@ def fan_subject() -> Subject:
 
 def recipe(render: dict | None = None, variation: dict | None = None, seed: int = 0):
     """A recipe from in-memory tables (through the real parser), small by default."""
-    from datagen.recipe import recipe_from_dict
+    from datagen.run.recipe import recipe_from_dict
 
     base = {"views": 4, "width": 64, "height": 64, "spp": 2, "aovs": ["albedo", "normal", "depth", "position"]}
     return recipe_from_dict({"seed": seed, "render": {**base, **(render or {})}, "variation": dict(variation or {})})

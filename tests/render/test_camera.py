@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from datagen.render.camera import Camera, framing_half_height, orbit_yaws
+from datagen.core.camera import Camera, framing_half_height, orbit_yaws
 
 
 @pytest.mark.parametrize("projection", ["orthographic", "perspective"])

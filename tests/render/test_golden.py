@@ -13,7 +13,7 @@ import pytest
 from PIL import Image
 from scipy import stats
 
-from datagen.shards.encode import decode_npz
+from datagen.core.encode import decode_npz
 from tests.render.fixtures import GOLDEN_VIEWS, golden_renders
 
 REFERENCE = Path(__file__).parent / "golden" / "anny_views.npz"

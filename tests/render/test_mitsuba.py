@@ -5,7 +5,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from datagen.render.camera import Camera
+from datagen.core.camera import Camera
 from datagen.render.colour import srgb_to_linear
 from datagen.render.pipeline import render_subject
 from datagen.render.views import plan_views

@@ -6,7 +6,7 @@ import numpy as np
 import OpenEXR
 from PIL import Image
 
-from datagen.render.camera import Camera
+from datagen.core.camera import Camera
 from datagen.render.output import write_subject_record, write_views
 from datagen.render.pipeline import render_subject
 from datagen.run.worker import shard_view

@@ -5,9 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from datagen.errors import ConfigError
-from datagen.recipe import load_recipe
+from datagen.core.errors import ConfigError
 from datagen.render.pipeline import render_subject
+from datagen.run.recipe import load_recipe
 from tests.render.fixtures import sphere_subject
 
 PRESETS = sorted(Path(__file__).resolve().parents[2].joinpath("render_configs").glob("*.toml"))
@@ -88,7 +88,7 @@ def _numeric_fields(cls, prefix=""):
 
 
 def test_every_numeric_recipe_field_has_a_range_and_its_default_is_inside():
-    from datagen.recipe import Recipe
+    from datagen.run.recipe import Recipe
 
     fields = list(_numeric_fields(Recipe))
     assert len(fields) >= 39  # the walk found every section's fields

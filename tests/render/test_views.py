@@ -6,9 +6,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from datagen.errors import InputError
-from datagen.render.camera import framing_half_height
-from datagen.render.views import plan_views, select_views, subject_height, subject_seed
+from datagen.core.camera import framing_half_height
+from datagen.core.errors import InputError
+from datagen.core.seeding import subject_seed
+from datagen.render.views import plan_views, select_views, subject_height
 from tests.render.fixtures import recipe, sphere_subject
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from datagen.errors import ConfigError
+from datagen.core.errors import ConfigError
 from datagen.run.bake import bake
 from datagen.shards.reader import ShardDataset
 from datagen.shards.verify import file_sha256, verify_shards

@@ -13,8 +13,8 @@ import threading
 import time
 from pathlib import Path
 
+from datagen.core.atomic import is_temporary
 from datagen.run.bake import bake
-from datagen.shards.atomic import is_temporary
 from datagen.shards.verify import verify_shards
 from datagen.subjects.inspect import inspect_path
 from tests.run.fixtures import write_dataset, write_subject

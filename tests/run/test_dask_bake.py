@@ -13,12 +13,12 @@ from pathlib import Path
 import pytest
 from distributed import Client, KilledWorker
 
-from datagen.errors import ConfigError
-from datagen.recipe import load_recipe
+from datagen.core.errors import ConfigError
 from datagen.run.bake import BakePlan
 from datagen.run.dask_bake import bake_on_dask
 from datagen.run.dask_cluster import local_cluster
 from datagen.run.progress import BakeTally
+from datagen.run.recipe import load_recipe
 from datagen.run.settings import BakeSettings
 from datagen.run.worker import SubjectStatus
 from datagen.shards.verify import verify_shards

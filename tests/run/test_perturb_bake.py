@@ -143,7 +143,7 @@ def test_verify_covers_the_perturbed_members(perturbed_bake, tmp_path):
 
 
 def test_an_unknown_perturb_joint_stops_the_bake_before_any_subject(two_subjects, tmp_path):
-    from datagen.errors import ConfigError
+    from datagen.core.errors import ConfigError
 
     bad = recipe(tmp_path, "bad", PERTURB + 'joints = ["upperleg01.L", "elbow_typo"]\n')
     with pytest.raises(ConfigError, match=r"bad.toml.*'perturb.joints': 'elbow_typo' is not an ANNY joint"):

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from datagen.fit.align_dataset import align_dataset, outcome, summary_entry
+from datagen.run.align_batch import align_dataset, outcome, summary_entry
 from datagen.run.executor import SerialExecutor
 from datagen.subjects.prepare import SMPLX_MODEL_ENV, SubjectOptions
 from datagen.subjects.record import apply_transform

@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 from datagen.run.dask_bake import bake_on_dask
 from datagen.shards.reader import ShardDataset
 from datagen.subjects.prepare import SMPLX_MODEL_ENV, SubjectOptions, prepare_subject

@@ -53,9 +53,9 @@ def test_occupancy_split_offsets_and_labels_on_a_sphere():
 
 
 def test_perturbed_copies_get_their_own_body_features_and_leave_the_exact_ones():
-    from datagen.fit.perturb import PerturbSettings, perturb_fit
-    from datagen.render.views import subject_seed
+    from datagen.core.seeding import subject_seed
     from datagen.sample.body_features import body_features
+    from datagen.sample.perturb import PerturbSettings, perturb_fit
     from datagen.sample.seeding import perturb_rng
     from datagen.sample.subject_samples import BODY_FEATURE_KEYS
 

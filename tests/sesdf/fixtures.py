@@ -7,7 +7,7 @@ import numpy as np
 import torch
 import trimesh
 
-from datagen.render.camera import Camera
+from datagen.core.camera import Camera
 from sesdf.augment import prepare_view
 from sesdf.data import Batch, collate
 

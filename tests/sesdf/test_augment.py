@@ -1,7 +1,7 @@
 import numpy as np
 import torch
 
-from datagen.render.camera import Camera
+from datagen.core.camera import Camera
 from sesdf.augment import prepare_view
 from sesdf.config import AugmentConfig
 from sesdf.model.network import sample_image

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from datagen.errors import ConfigError, InputError
+from datagen.core.errors import ConfigError, InputError
 from datagen.shards.reader import ShardDataset
 from sesdf.data import ShardLoader, make_example, pick_body_fit
 from sesdf.evaluate import eval_body_vertices

@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 from sesdf.checkpoint import latest_checkpoint, list_checkpoints, load_checkpoint, save_checkpoint
 
 

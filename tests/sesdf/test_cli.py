@@ -110,7 +110,7 @@ def test_config_overlay_and_validation(tmp_path):
 def test_reconstruct_without_cameras_self_calibrates_them(tiny_shards, tmp_path):
     from dataclasses import replace
 
-    from datagen.errors import InputError
+    from datagen.core.errors import InputError
     from datagen.fit.align import FitLevel
     from datagen.fit.selfcalib import SelfCalibSettings
     from sesdf.reconstruct import read_cameras, reconstruct_files

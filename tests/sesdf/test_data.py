@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 from datagen.sample.body_features import body_features
 from datagen.shards.reader import ShardDataset
 from sesdf.data import Batch, LoaderPosition, ShardLoader, make_example

@@ -2,7 +2,7 @@ import igl
 import numpy as np
 import torch
 
-from datagen.render.camera import Camera
+from datagen.core.camera import Camera
 from sesdf.model.fusion import fusion_weights
 from sesdf.occlusion import nearest_hit_depth, occlusion_gaps, view_gaps
 from tests.sesdf.fixtures import sphere_mesh

@@ -1,6 +1,6 @@
 import numpy as np
 
-from datagen.render.camera import Camera
+from datagen.core.camera import Camera
 from sesdf.metrics import sample_mesh
 from sesdf.preview import comparison_sheet, mesh_normal_image, points_normal_image
 from tests.sesdf.fixtures import sphere_mesh

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from datagen.render.camera import Camera
+from datagen.core.camera import Camera
 from sesdf.model.projection import apply_calibration, origin_depth, view_directions
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from datagen.errors import ConfigError
+from datagen.core.errors import ConfigError
 from sesdf.checkpoint import list_checkpoints, load_checkpoint
 from sesdf.evaluate import evaluate
 from sesdf.train import NonFiniteLoss, train

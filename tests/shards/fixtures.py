@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.recipe import Recipe
-from datagen.render.camera import Camera
+from datagen.core.camera import Camera
+from datagen.run.recipe import Recipe
 from datagen.shards.manifest import build_manifest, shard_entry, write_manifest
 from datagen.shards.writer import ShardView, ShardWriter
 

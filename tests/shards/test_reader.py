@@ -7,7 +7,7 @@ import tarfile
 import numpy as np
 import pytest
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 from datagen.shards.reader import ShardDataset
 from tests.shards.fixtures import content, write_folder, write_shard
 

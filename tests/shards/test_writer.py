@@ -12,8 +12,8 @@ import time
 import numpy as np
 import pytest
 
-from datagen.errors import OutputError
-from datagen.shards.atomic import is_temporary, remove_stale_temporaries
+from datagen.core.atomic import is_temporary, remove_stale_temporaries
+from datagen.core.errors import OutputError
 from datagen.shards.reader import SubjectRecord
 from datagen.shards.writer import ShardWriter
 from tests.shards.fixtures import write_shard
@@ -47,7 +47,7 @@ def test_unwritable_output_is_one_clear_error(tmp_path):
 WRITE_FOREVER = textwrap.dedent(
     """
     import sys, numpy as np
-    from datagen.render.camera import Camera
+    from datagen.core.camera import Camera
     from datagen.shards.writer import ShardView, ShardWriter
     rng = np.random.default_rng(0)
     with ShardWriter(sys.argv[1], "s") as w:
@@ -87,7 +87,7 @@ def test_disk_full_leaves_no_partial_shard(tmp_path):
         import resource, signal, sys
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         resource.setrlimit(resource.RLIMIT_FSIZE, (300_000, 300_000))
-        from datagen.errors import OutputError
+        from datagen.core.errors import OutputError
         from tests.shards.fixtures import write_shard
         try:
             write_shard(__import__("pathlib").Path(sys.argv[1]), "s", views=40, size=128)

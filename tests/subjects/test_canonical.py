@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 from datagen.subjects.canonical import (
     canonical_to_source,
     from_canonical,

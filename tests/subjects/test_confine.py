@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 from datagen.subjects.load import discover, load_subject
 from tests.subjects.fixtures import (
     BODY_RADIUS,

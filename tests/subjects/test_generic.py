@@ -8,7 +8,7 @@ import tomli_w
 import trimesh
 from PIL import Image
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 from datagen.subjects.anny_body import anny_body, default_params
 from datagen.subjects.canonical import to_canonical
 from datagen.subjects.load import discover, load_subject

@@ -5,7 +5,7 @@ import pytest
 import trimesh
 from PIL import Image
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 from datagen.subjects.meshio import read_mesh_geometry, read_scan, read_texture
 from tests.subjects.fixtures import person, write_obj, write_ply, write_texture
 

@@ -14,7 +14,7 @@ import trimesh
 from typer.testing import CliRunner
 
 from datagen.cli import app
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 from datagen.run.bake import bake
 from datagen.run.executor import SerialExecutor
 from datagen.shards.reader import ShardDataset

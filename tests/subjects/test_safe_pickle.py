@@ -7,7 +7,7 @@ import pickletools
 import numpy as np
 import pytest
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 from datagen.subjects.safe_pickle import load_numpy_pickle
 
 

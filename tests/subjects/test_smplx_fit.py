@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 from datagen.subjects import smplx_fit
 from tests.subjects.fixtures import smplx_params
 from tests.subjects.smplx_model import N_FACES, N_JOINTS, N_VERTICES

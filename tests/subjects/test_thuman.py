@@ -5,7 +5,7 @@ import os
 import numpy as np
 import pytest
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 from datagen.subjects.canonical import to_canonical
 from datagen.subjects.load import discover, load_subject
 from tests.subjects.fixtures import smplx_params, write_thuman_subject

@@ -5,7 +5,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 from datagen.subjects.canonical import to_canonical
 from datagen.subjects.load import load_subject
 from datagen.subjects.record import BodyFit, ScanMesh, Subject

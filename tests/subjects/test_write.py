@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from datagen.errors import InputError
+from datagen.core.errors import InputError
 from datagen.subjects import write
-from datagen.subjects.write import BodyFiles, ScanFiles, is_complete, write_npz, write_subject
+from datagen.subjects.write import BodyFiles, ScanFiles, is_complete, write_subject
 
 
 def _tetra() -> tuple[np.ndarray, np.ndarray]:
@@ -37,12 +37,15 @@ def test_written_files_round_trip(tmp_path):
     np.testing.assert_array_equal(ply.faces, body.faces)
 
 
-def test_npz_bytes_are_deterministic_and_loadable(tmp_path):
+def test_body_params_bytes_are_deterministic_and_loadable(tmp_path):
     arrays = {"b": np.arange(6.0).reshape(2, 3), "a": np.zeros(3)}
-    write_npz(tmp_path / "one.npz", arrays)
-    write_npz(tmp_path / "two.npz", dict(reversed(list(arrays.items()))))
-    assert (tmp_path / "one.npz").read_bytes() == (tmp_path / "two.npz").read_bytes()
-    with np.load(tmp_path / "one.npz") as data:
+    scan, body = _subject()
+    paths = []
+    for name, params in (("one", arrays), ("two", dict(reversed(list(arrays.items()))))):
+        folder = write_subject(tmp_path / name, "s0", scan, BodyFiles("mesh", body.vertices, body.faces, params))
+        paths.append(folder / "body.npz")
+    assert paths[0].read_bytes() == paths[1].read_bytes()
+    with np.load(paths[0]) as data:
         np.testing.assert_array_equal(data["b"], arrays["b"])
 
 

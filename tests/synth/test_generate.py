@@ -8,7 +8,7 @@ import trimesh
 from PIL import Image
 from scipy.spatial import cKDTree
 
-from datagen.errors import ConfigError, InputError
+from datagen.core.errors import ConfigError, InputError
 from datagen.subjects.anny_body import PARAM_SHAPES, anny_body
 from datagen.subjects.load import load_subject
 from datagen.synth.garments import REGION

@@ -12,7 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from datagen.cli import app
-from datagen.errors import ConfigError
+from datagen.core.errors import ConfigError
 from datagen.subjects.meshio import read_mesh_geometry
 from datagen.subjects.prepare import prepare_subject
 from datagen.synth.defects import REALISTIC_DEFECTS

@@ -1,10 +1,11 @@
 """`datagen render`: one subject or a dataset folder -> loose per-view files under OUT/{subject id}/.
 
 Subjects run through the batch commands' one subject loop (datagen.run.subject_loop: prepare -> work ->
-status, on the same Executor as the bake, so `--workers` and failure accounting mean the same), are rendered
-with `render_subject` and written with `write_view`. OUT/recipe.toml holds the resolved recipe and each
-OUT/{id}/render.json (written last) the subject's summary; a rerun skips subjects whose summary matches
-the recipe digest, back end and view selection. A subject that fails is reported and the others go on.
+status, resume, on the Executor of datagen.run.engine, so `--engine`, `--workers`, failure accounting and
+resume mean the same as in the bake), are rendered with `render_subject` and written with `write_view`.
+OUT/recipe.toml holds the resolved recipe and each OUT/{id}/render.json (written last: the completion marker)
+the subject's summary; a rerun skips subjects whose summary matches the recipe digest, back end and view
+selection. A subject that fails is reported and the others go on.
 Views are encoded and written on a background thread while the next one renders (output.ViewWriter).
 """
 
@@ -12,30 +13,28 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
-from datagen.errors import ConfigError, OutputError
-from datagen.recipe import Recipe
-from datagen.run.executor import Executor, LocalPoolExecutor
-from datagen.run.subject_loop import SubjectStatus, map_subjects, run_subject
-from datagen.shards.atomic import atomic_write_bytes
-from datagen.shards.encode import decode_json, encode_json
+from datagen.core.atomic import atomic_write_bytes
+from datagen.core.encode import decode_json, encode_json
+from datagen.core.errors import ConfigError, OutputError
+from datagen.run.engine import EngineEvents, EngineOptions, open_executor
+from datagen.run.executor import Executor
+from datagen.run.recipe import Recipe
+from datagen.run.subject_loop import SubjectStatus, SubjectTask, run_batch, run_subject
 from datagen.subjects.prepare import SubjectOptions
 
 SUMMARY_NAME = "render.json"
 
 
 @dataclass(frozen=True)
-class RenderTask:
-    subject_id: str
-    path: str  # what datagen.subjects.prepare.prepare_subject takes
-    out_dir: str  # OUT/{id}
-    dataset_root: str
+class RenderSpec:
+    """What a render task renders (its SubjectTask's settings)."""
+
     recipe: Recipe
     backend: str
-    views: tuple[int, ...] | None
-    options: SubjectOptions = field(default_factory=SubjectOptions)
+    views: tuple[int, ...] | None  # None: all the recipe's views
 
     @property
     def key(self) -> dict:
@@ -59,12 +58,13 @@ def render_path(
     views: Sequence[int] | None = None,
     on_subject: Callable[[SubjectStatus], None] | None = None,
     subject_options: SubjectOptions | None = None,
-    workers: int = 1,
+    engine: EngineOptions | None = None,
+    events: EngineEvents | None = None,
     executor: Executor | None = None,
 ) -> list[SubjectStatus]:
-    """Render every subject at `path` on `executor` (default: a local pool of `workers` processes, as the bake);
-    `on_subject` after each subject. subject_options: how subjects are loaded (body-model file, fit folder,
-    tolerances), as for every command."""
+    """Render every subject at `path` on the `engine` (default: the local engine, one process; datagen.run.engine),
+    or on `executor` where given; `on_subject` after each subject. subject_options: how subjects are loaded
+    (body-model file, fit folder, tolerances), as for every command."""
     from datagen.render.pipeline import check_backend
     from datagen.subjects.confine import dataset_root
     from datagen.subjects.load import discover
@@ -85,29 +85,15 @@ def render_path(
     except OSError as e:
         raise OutputError(f"cannot write render output ({e.strerror or e})", out) from None
     root = str(dataset_root(path).resolve())
-    tasks = [RenderTask(ref.id, str(ref.path.resolve()), str((out / ref.id).resolve()), str(ref.root or root),
-                        recipe, backend or recipe.render.backend, None if views is None else tuple(views),
-                        subject_options) for ref in refs]
-    statuses, todo = [], []
-    for task in tasks:
-        done = _previous(task)
-        if done is None:
-            todo.append(task)
-            continue
-        statuses.append(done)
-        if on_subject is not None:
-            on_subject(done)
-    pool = executor or LocalPoolExecutor(workers, recipe.bake.recycle_after or None)
-    for status in map_subjects(render_task, todo, pool):
-        if status.state == "output_error":
-            raise OutputError(status.error or "cannot write render output")  # every other subject would fail too
-        statuses.append(status)
-        if on_subject is not None:
-            on_subject(status)
-    return sorted(statuses, key=lambda s: s.subject_id)
+    spec = RenderSpec(recipe, backend or recipe.render.backend, None if views is None else tuple(views))
+    tasks = [SubjectTask(ref.id, str(ref.path.resolve()), str((out / ref.id).resolve()), str(ref.root or root),
+                         subject_options, spec) for ref in refs]
+    with open_executor(engine, recipe.bake, dataset_root=root, out=out, subject_options=subject_options,
+                       events=events, given=executor) as pool:
+        return run_batch(tasks, render_task, _previous, pool, on_subject)
 
 
-def render_task(task: RenderTask) -> SubjectStatus:
+def render_task(task: SubjectTask) -> SubjectStatus:
     """One subject, in whichever process the executor runs it; never raises (run.subject_loop)."""
     return run_subject(task, _render)
 
@@ -117,21 +103,21 @@ def render_one(ref, recipe: Recipe, out_dir: Path, *, backend=None, views=None, 
     """One subject in this process (scripts/bench_render.py); `on_view(subject_id, done)` after each view."""
     from datagen.subjects.confine import dataset_root
 
-    task = RenderTask(ref.id, str(ref.path), str(out_dir), str(ref.root or dataset_root(ref.path)), recipe,
-                      backend or recipe.render.backend, None if views is None else tuple(views),
-                      options or SubjectOptions())
+    spec = RenderSpec(recipe, backend or recipe.render.backend, None if views is None else tuple(views))
+    task = SubjectTask(ref.id, str(ref.path), str(out_dir), str(ref.root or dataset_root(ref.path)),
+                       options or SubjectOptions(), spec)
     return _previous(task) or run_subject(task, functools.partial(_render, on_view=on_view))
 
 
-def _render(subject, task: RenderTask, on_view: Callable[[str, int], None] | None = None) -> dict:
+def _render(subject, task: SubjectTask, on_view: Callable[[str, int], None] | None = None) -> dict:
     from datagen.render.output import ViewWriter, write_subject_record
     from datagen.render.pipeline import render_subject
 
-    out_dir = Path(task.out_dir)
+    out_dir, spec = Path(task.out_dir), task.settings
     write_subject_record(subject, out_dir)  # source_to_canonical: the views' cameras are canonical
-    count, backend, repaired = 0, task.backend, 0
-    with ViewWriter(out_dir, task.recipe.render.exr_compression) as writer:
-        for view in render_subject(subject, task.recipe, views=task.views, backend=task.backend):
+    count, backend, repaired = 0, spec.backend, 0
+    with ViewWriter(out_dir, spec.recipe.render.exr_compression) as writer:
+        for view in render_subject(subject, spec.recipe, views=spec.views, backend=spec.backend):
             writer.submit(view)
             count += 1
             backend = view.backend
@@ -141,18 +127,19 @@ def _render(subject, task: RenderTask, on_view: Callable[[str, int], None] | Non
     details = {"backend": backend, "repaired_pixels": repaired}  # NaN/inf pixels zeroed (should stay 0)
     # Timings stay out of the file, so two renders of the same input compare equal with `diff -r`.
     saved = {"subject_id": task.subject_id, "ok": True, "views": count, "bytes": writer.bytes, "error": None,
-             **details, "stats": {}, "key": task.key}
+             **details, "stats": {}, "key": spec.key}
     atomic_write_bytes(out_dir / SUMMARY_NAME, encode_json(saved))
     return {"views": count, "bytes": writer.bytes, "details": details}
 
 
-def _previous(task: RenderTask) -> SubjectStatus | None:
-    """The status of an earlier complete run of the same recipe, back end and views, if there is one."""
+def _previous(task: SubjectTask) -> SubjectStatus | None:
+    """The status of an earlier complete run of the same recipe, back end and views, if there is one (its
+    render.json, written last, is the completion marker)."""
     try:
         saved = decode_json((Path(task.out_dir) / SUMMARY_NAME).read_bytes())
     except (OSError, ValueError):
         return None
-    if saved.get("key") != task.key:
+    if saved.get("key") != task.settings.key:
         return None
     details = {"backend": saved.get("backend", ""), "repaired_pixels": saved.get("repaired_pixels", 0)}
     return SubjectStatus(task.subject_id, "skipped", views=saved.get("views", 0), bytes=saved.get("bytes", 0),

@@ -15,7 +15,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import BinaryIO
 
-from datagen.errors import OutputError
+from datagen.core.errors import OutputError
 
 TEMP_MARK = ".tmp-"
 

@@ -12,7 +12,7 @@ from typing import NoReturn
 
 import typer
 
-from datagen.errors import ConfigError, DatagenError
+from datagen.core.errors import ConfigError, DatagenError
 
 DISTRIBUTION = "datagen"  # the one installed distribution that holds both packages (pyproject.toml)
 

@@ -1,11 +1,11 @@
 """`datagen align DATASET --out DIR`: align every subject's body fit to its scan and write the results.
 
-Per subject (one task of the batch commands' subject loop, datagen.run.subject_loop, on the bake's Executor: a
-status back, never an exception that stops the run):
+Per subject (one task of the batch commands' subject loop, datagen.run.subject_loop, on the Executor of
+datagen.run.engine as for the bake: a status back, never an exception that stops the run):
   OUT/{id}/body_aligned.ply     the aligned fit's mesh, in the subject's SOURCE coordinates (like body.ply)
   OUT/{id}/body_aligned.npz     ANNY fits re-posed by the alignment: the fitted parameters (same keys as body.npz)
   OUT/{id}/alignment.json       status, IoU and body-to-scan distance before/after, the similarity; written
-                                last, so it marks the subject done (a rerun skips it)
+                                last: the completion marker (a rerun skips the subject; subject_loop's rule)
 A refused fit (one that got worse) writes only alignment.json with the figures and the reason: the original fit
 stays the one to use. The dataset itself is never written to unless OUT is the dataset folder, and then only
 these new names, next to the original fit and never over it. OUT/alignment.json sums up the run.
@@ -20,17 +20,19 @@ import io
 import json
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
-from datagen.errors import OutputError
+from datagen.core.atomic import atomic_write_bytes
+from datagen.core.errors import OutputError
 from datagen.fit.align import AlignResult, AlignSettings, align_body
-from datagen.run.executor import Executor, LocalPoolExecutor
-from datagen.run.subject_loop import SubjectStatus, map_subjects, run_subject
-from datagen.shards.atomic import atomic_write_bytes
+from datagen.run.engine import EngineEvents, EngineOptions, open_executor
+from datagen.run.executor import Executor
+from datagen.run.settings import BakeSettings
+from datagen.run.subject_loop import SubjectStatus, SubjectTask, run_batch, run_subject
 from datagen.subjects.canonical import canonical_to_source
 from datagen.subjects.load import SubjectRef, discover
 from datagen.subjects.prepare import SubjectOptions
@@ -41,27 +43,19 @@ EXIT_FAILED, EXIT_REFUSED = 1, 3
 RESULTS = ("aligned", "refused", "failed", "skipped")  # what `outcome` says of a subject
 
 
-@dataclass(frozen=True)
-class AlignTask:
-    subject_id: str
-    path: str  # what datagen.subjects.prepare.prepare_subject takes
-    out_dir: str  # OUT/{id}
-    dataset_root: str
-    settings: AlignSettings
-    options: SubjectOptions  # without fit tolerances: the misaligned fits are what this command is for
-
-
 def align_dataset(
     dataset: str | Path,
     out: str | Path,
     settings: AlignSettings | None = None,
     progress: Callable[[SubjectStatus], None] | None = None,
     subject_options: SubjectOptions | None = None,
-    workers: int = 1,
+    engine: EngineOptions | None = None,
+    events: EngineEvents | None = None,
     executor: Executor | None = None,
 ) -> list[SubjectStatus]:
-    """Align every subject on `executor` (default: a local pool of `workers` processes, as the bake), in the
-    batch commands' one subject loop (datagen.run.subject_loop); `progress(status)` after each subject.
+    """Align every subject on the `engine` (default: the local engine, one process; datagen.run.engine), or on
+    `executor` where given, in the batch commands' one subject loop (datagen.run.subject_loop); `progress(status)`
+    after each subject. Retries and recycling: the [bake] defaults (align reads no recipe).
     subject_options: how subjects are loaded (body-model file, fit folder), as for every command; their fit
     tolerances are not applied (the misaligned fits are what this command is for)."""
     from datagen.subjects.confine import dataset_root
@@ -77,24 +71,11 @@ def align_dataset(
         raise OutputError(f"cannot create the output folder ({e.strerror})", out) from None
     unchecked = replace(subject_options, fit_tolerance=math.inf, height_tolerance=math.inf)
     root = str(dataset_root(dataset).resolve())
-    statuses, todo = [], []
-    for ref in refs:
-        task = AlignTask(ref.id, str(ref.path.resolve()), str((out / ref.id).resolve()), str(ref.root or root),
-                         settings, unchecked)
-        done = _previous(task)
-        if done is None:
-            todo.append(task)
-            continue
-        statuses.append(done)
-        if progress is not None:
-            progress(done)
-    for status in map_subjects(align_task, todo, executor or LocalPoolExecutor(workers)):
-        if status.state == "output_error":
-            raise OutputError(status.error or "cannot write the alignment")  # every other subject would fail too
-        statuses.append(status)
-        if progress is not None:
-            progress(status)
-    statuses.sort(key=lambda s: s.subject_id)
+    tasks = [SubjectTask(ref.id, str(ref.path.resolve()), str((out / ref.id).resolve()), str(ref.root or root),
+                         unchecked, settings) for ref in refs]
+    with open_executor(engine, BakeSettings(), dataset_root=root, out=out, subject_options=subject_options,
+                       events=events, given=executor) as pool:
+        statuses = run_batch(tasks, align_task, _previous, pool, progress)
     summary = {
         "dataset": str(Path(dataset).resolve()),
         "settings": _jsonable(asdict(settings)),
@@ -104,7 +85,7 @@ def align_dataset(
     return statuses
 
 
-def align_task(task: AlignTask) -> SubjectStatus:
+def align_task(task: SubjectTask) -> SubjectStatus:
     """One subject, in whichever process the executor runs it; never raises (run.subject_loop)."""
     return run_subject(task, _align)
 
@@ -115,12 +96,12 @@ def align_one(ref: SubjectRef, out: Path, settings: AlignSettings,
     from datagen.subjects.confine import dataset_root
 
     unchecked = replace(options or SubjectOptions(), fit_tolerance=math.inf, height_tolerance=math.inf)
-    task = AlignTask(ref.id, str(ref.path), str(Path(out) / ref.id), str(ref.root or dataset_root(ref.path)),
-                     settings, unchecked)
+    task = SubjectTask(ref.id, str(ref.path), str(Path(out) / ref.id), str(ref.root or dataset_root(ref.path)),
+                       unchecked, settings)
     return _previous(task) or align_task(task)
 
 
-def _align(canonical, task: AlignTask) -> dict:
+def _align(canonical, task: SubjectTask) -> dict:
     settings, folder = task.settings, Path(task.out_dir)
     result = align_body(canonical.scan.vertices, canonical.scan.faces, canonical.body, settings, task.path)
     rigid_only = settings.pose and result.model_to_frame is None
@@ -190,12 +171,12 @@ def _details(result: AlignResult, note: str = "") -> dict:
     }
 
 
-def _previous(task: AlignTask) -> SubjectStatus | None:
+def _previous(task: SubjectTask) -> SubjectStatus | None:
     """A skipped status where an earlier run finished this subject (its alignment.json is written last)."""
-    marker = Path(task.out_dir) / MARKER
-    if not marker.is_file():
+    try:
+        previous = json.loads((Path(task.out_dir) / MARKER).read_text()).get("status")
+    except (OSError, ValueError, AttributeError):  # none, or not a record of ours: not done
         return None
-    previous = json.loads(marker.read_text()).get("status")
     return SubjectStatus(task.subject_id, "skipped",
                          details={"result": previous, "message": f"done earlier ({previous})"})
 

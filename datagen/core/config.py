@@ -1,86 +1,31 @@
-"""Recipes: one TOML file per render/sample setting set, parsed into a typed, frozen config.
+"""Typed, frozen configs from TOML: the one parser behind datagen's recipes and the trainer's configs.
 
-Each `[section]` of the TOML maps to a frozen dataclass owned by the module that uses it
-(render settings live with the renderer, sample settings with the sampler). Unknown keys, wrong types
-and out-of-range values are ConfigError naming the file and the key. Every numeric field has a range in
-its class's `BOUNDS` (checked here, so a typo such as `views = 1000000000` stops before any work), and
-`validate()` checks what ranges cannot say (low <= high, choices, totals). The resolved recipe (every field,
-defaults included) is saved beside every output and hashed, so two outputs can be compared by recipe.
+`parse_dataclass` builds a frozen dataclass from a TOML table: unknown keys, wrong types and out-of-range
+values (each class's `BOUNDS`) are ConfigError naming the file and the key, and `validate()` checks what
+ranges cannot say. `read_toml` reads a TOML file with one-line errors of the caller's kind.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import math
 import tomllib
 import types
 import typing
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar
 
-import tomli_w
-
-from datagen.errors import ConfigError
-from datagen.fit.perturb_settings import PerturbSettings
-from datagen.render.settings import RenderSettings, VariationSettings
-from datagen.run.settings import BakeSettings
-from datagen.sample.settings import SampleSettings
+from datagen.core.errors import ConfigError, DatagenError
 
 
-@dataclass(frozen=True)
-class Recipe:
-    name: str = "unnamed"
-    seed: int = 0  # the base seed; every per-subject/per-view generator is derived from it and recorded
-    render: RenderSettings = field(default_factory=RenderSettings)
-    variation: VariationSettings = field(default_factory=VariationSettings)
-    sample: SampleSettings = field(default_factory=SampleSettings)
-    perturb: PerturbSettings = field(
-        default_factory=PerturbSettings
-    )  # noisy body-fit copies (off by default)
-    bake: BakeSettings = field(default_factory=BakeSettings)  # how the bake runs (retries, recycling)
-
-    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {"seed": (0, 2**32 - 1)}
-    MAX_PIXELS = 2**31  # rendered pixels per subject (views x albedo variants x width x height)
-
-    def validate(self) -> tuple[str, str] | None:
-        render = self.render
-        pixels = render.views * self.variation.albedo_variants * render.width * render.height
-        if pixels > self.MAX_PIXELS:
-            return "render.views", (
-                f"x variation.albedo_variants x render.width x render.height is {pixels:,} pixels per subject; "
-                f"at most {self.MAX_PIXELS:,}"
-            )
-        return None
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-    def to_toml(self) -> str:
-        return tomli_w.dumps(_drop_none(self.to_dict()))
-
-    def digest(self) -> str:
-        """SHA-256 of the resolved recipe (canonical JSON), stable across runs and machines."""
-        blob = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":")).encode()
-        return hashlib.sha256(blob).hexdigest()
-
-
-def load_recipe(path: str | Path) -> Recipe:
+def read_toml(path: str | Path, error: type[DatagenError] = ConfigError, what: str = "config file") -> dict:
+    """The table in TOML file `path`; `error(...)` naming the file when it is missing or not valid TOML."""
     path = Path(path)
     if not path.is_file():
-        raise ConfigError("recipe file not found", path)
+        raise error(f"{what} not found", path)
     try:
-        table = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ConfigError(f"not valid TOML ({e})", path) from None
-    table.setdefault("name", path.stem)
-    return recipe_from_dict(table, where=str(path))
-
-
-def recipe_from_dict(table: dict, where: str = "recipe") -> Recipe:
-    return parse_dataclass(Recipe, table, where, prefix="")
+        raise error(f"not valid TOML ({e})", path) from None
 
 
 def parse_dataclass(cls, table: dict, where: str, prefix: str):
@@ -157,11 +102,3 @@ def _coerce(hint, value, where: str, key: str):
             raise ConfigError(f"'{key}' must be a string, got {value!r}", where)
         return value
     return value
-
-
-def _drop_none(d):
-    if isinstance(d, dict):
-        return {k: _drop_none(v) for k, v in d.items() if v is not None}
-    if isinstance(d, list | tuple):
-        return [_drop_none(v) for v in d]
-    return d

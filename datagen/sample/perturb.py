@@ -13,10 +13,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from datagen.errors import ConfigError, InputError
-from datagen.fit.body_params import AnnyPoseShape, anny_model_to_frame
-from datagen.fit.perturb_settings import PerturbSettings  # re-exported: the section lives in a light module
+from datagen.core.errors import ConfigError, InputError
+from datagen.sample.perturb_settings import (
+    PerturbSettings,  # re-exported: the section lives in a light module
+)
 from datagen.subjects.anny_body import pose_slot
+from datagen.subjects.anny_pose import AnnyPoseShape, anny_model_to_frame
 from datagen.subjects.record import BodyFit, apply_transform
 
 

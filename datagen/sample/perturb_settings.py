@@ -1,6 +1,6 @@
 """The `[perturb]` recipe section, kept free of numpy/scipy so loading a recipe stays cheap.
 
-The perturbation itself is `datagen.fit.perturb.perturb_fit`.
+The perturbation itself is `datagen.sample.perturb.perturb_fit`.
 """
 
 from __future__ import annotations

@@ -1,0 +1,84 @@
+"""datagen's public API: the stable surface that sesdf and outside trainers import (nothing else of datagen).
+
+- Shards: `ShardDataset` (reads a shard folder: records, views, samples, body fits).
+- The camera convention: `Camera`, `framing_half_height` (docs/conventions.md).
+- Body features and surface sampling: `body_features`, `sample_surface`, `face_areas_and_normals`,
+  `vertex_normals`; meshes: `read_mesh_geometry`; body fits: `BodyFit`.
+- Self-calibration of cameras and body fit from views: `SelfCalibSettings`, `selfcalibrate`, `write_cameras`.
+- Crash-safe outputs: `atomic_file`, `atomic_write_bytes`, `check_output_folder`; `progress_bar`.
+- Configs: `parse_dataclass`, `read_toml`; errors: `DatagenError`, `InputError`, `ConfigError`, `OutputError`.
+- Command lines: `fail`, `run_app`, `version_option`, `parse_numbers` (one error line, one --version).
+
+The light names are imported here; the ones that load numpy-heavy stages (mesh IO, body features,
+self-calibration, the shard reader) are imported on first use, so `import datagen.api` stays cheap for a
+command line's --help.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
+
+from datagen.core.atomic import atomic_file, atomic_write_bytes, check_output_folder
+from datagen.core.camera import Camera, framing_half_height
+from datagen.core.cli_common import fail, parse_numbers, run_app, version_option
+from datagen.core.config import parse_dataclass, read_toml
+from datagen.core.errors import ConfigError, DatagenError, InputError, OutputError
+from datagen.core.progress_bar import progress_bar
+
+if TYPE_CHECKING:  # imported on first use (see __getattr__)
+    from datagen.fit.selfcalib import SelfCalibSettings, selfcalibrate, write_cameras
+    from datagen.sample.body_features import body_features
+    from datagen.sample.surface import face_areas_and_normals, sample_surface
+    from datagen.shards.reader import ShardDataset
+    from datagen.subjects.meshio import read_mesh_geometry
+    from datagen.subjects.normals import vertex_normals
+    from datagen.subjects.record import BodyFit
+
+_LAZY = {
+    "BodyFit": "datagen.subjects.record",
+    "SelfCalibSettings": "datagen.fit.selfcalib",
+    "ShardDataset": "datagen.shards.reader",
+    "body_features": "datagen.sample.body_features",
+    "face_areas_and_normals": "datagen.sample.surface",
+    "read_mesh_geometry": "datagen.subjects.meshio",
+    "sample_surface": "datagen.sample.surface",
+    "selfcalibrate": "datagen.fit.selfcalib",
+    "vertex_normals": "datagen.subjects.normals",
+    "write_cameras": "datagen.fit.selfcalib",
+}
+
+__all__ = [
+    "BodyFit",
+    "Camera",
+    "ConfigError",
+    "DatagenError",
+    "InputError",
+    "OutputError",
+    "SelfCalibSettings",
+    "ShardDataset",
+    "atomic_file",
+    "atomic_write_bytes",
+    "body_features",
+    "check_output_folder",
+    "face_areas_and_normals",
+    "fail",
+    "framing_half_height",
+    "parse_dataclass",
+    "parse_numbers",
+    "progress_bar",
+    "read_mesh_geometry",
+    "read_toml",
+    "run_app",
+    "sample_surface",
+    "selfcalibrate",
+    "version_option",
+    "vertex_normals",
+    "write_cameras",
+]
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'datagen.api' has no attribute {name!r}")

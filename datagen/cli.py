@@ -147,9 +147,9 @@ def bake_command(
     """Render and sample every subject into one checksummed shard each, then write manifest.json."""
     from rich.markup import escape
 
-    run_on = engine_options(engine, workers, scheduler, gpu, retries, max_tasks_per_child)
     from datagen.run.bake import bake
 
+    run_on = engine_options(engine, workers, scheduler, gpu, retries, max_tasks_per_child)
     options = subject_options(smplx_model, smplx_dir, allow_outside_inputs=allow_outside_inputs)
     statuses = []
     if engine == "dask":

@@ -205,6 +205,19 @@ def du(paths) -> int:
     return sum(os.stat(p).st_blocks * 512 for p in paths)
 
 
+
+def _image_only_shard(folder: Path, rec, views, **writer_options) -> list[Path]:
+    """One shard of the record's body, samples and views without AOVs (what PIFu's loose files hold)."""
+    folder.mkdir()
+    with ShardWriter(folder, folder.name[0], **writer_options) as w:
+        w.add_body(rec.body_vertices, rec.body_faces)
+        for k in range(rec.num_sample_sets):
+            w.add_sample_set(rec.samples(k))
+        for v in views:
+            w.add_view(replace(v, aovs={}))
+        w.finish({}, "bench")
+    return list(folder.iterdir())
+
 def bench_size(shards: Path, views: list[ShardView], work: Path) -> None:
     print("\n4. bytes per subject on disk (allocated blocks)")
     ds = ShardDataset(shards)
@@ -230,26 +243,8 @@ def bench_size(shards: Path, views: list[ShardView], work: Path) -> None:
         )
         files[-1].write_bytes(buf.getvalue())
     pifu = du(files)
-    jpeg_dir = work / "jpeg"
-    jpeg_dir.mkdir()
-    with ShardWriter(jpeg_dir, "j", image_format="jpeg", jpeg_quality=95) as w:
-        w.add_body(rec.body_vertices, rec.body_faces)
-        for k in range(rec.num_sample_sets):
-            w.add_sample_set(rec.samples(k))
-        for v in views:
-            w.add_view(replace(v, aovs={}))
-        w.finish({}, "bench")
-    ours_jpeg = du(jpeg_dir.iterdir())
-    png_dir = work / "png"
-    png_dir.mkdir()
-    with ShardWriter(png_dir, "p") as w:
-        w.add_body(rec.body_vertices, rec.body_faces)
-        for k in range(rec.num_sample_sets):
-            w.add_sample_set(rec.samples(k))
-        for v in views:
-            w.add_view(replace(v, aovs={}))
-        w.finish({}, "bench")
-    ours_png = du(png_dir.iterdir())
+    ours_jpeg = du(_image_only_shard(work / "jpeg", rec, views, image_format="jpeg", jpeg_quality=95))
+    ours_png = du(_image_only_shard(work / "png", rec, views))
     print(
         f"   PIFu loose files (JPEG q95 + PNG mask + params .npy) x {n} views: {pifu / 1e6:.1f} MB in {len(files)} files"
     )

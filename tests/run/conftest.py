@@ -3,6 +3,7 @@ from __future__ import annotations
 import pytest
 
 from tests.run.fixtures import write_dataset
+from tests.subjects.smplx_model import write_smplx_model
 
 
 @pytest.fixture(scope="session")
@@ -19,3 +20,9 @@ def reference_bake(good_dataset, tmp_path_factory):
     result = bake(good_dataset, "render_configs/tiny.toml", out, workers=1)
     assert not result.failures
     return out
+
+
+@pytest.fixture(scope="module")
+def model_file(tmp_path_factory):
+    """An SMPL-X-format model file (the real key names, shapes and dtypes) for parameter fits."""
+    return write_smplx_model(tmp_path_factory.mktemp("model") / "SMPLX_NEUTRAL.npz")

@@ -16,12 +16,6 @@ from tests.fit.fixtures import tiny_settings
 from tests.run.test_bake import TINY
 from tests.run.test_thuman_bake import _without_model_env, cli
 from tests.run.thuman_fixtures import model_mesh, write_thuman_param_subject
-from tests.subjects.smplx_model import write_smplx_model
-
-
-@pytest.fixture(scope="module")
-def model_file(tmp_path_factory):
-    return write_smplx_model(tmp_path_factory.mktemp("model") / "SMPLX_NEUTRAL.npz")
 
 
 @pytest.fixture(scope="module")

@@ -19,12 +19,7 @@ from datagen.subjects.prepare import SMPLX_MODEL_ENV, SubjectOptions, prepare_su
 from datagen.subjects.record import apply_transform
 from tests.run.test_bake import TINY, assert_same_folder
 from tests.run.thuman_fixtures import model_mesh, write_thuman_param_subject
-from tests.subjects.smplx_model import N_VERTICES, write_smplx_model
-
-
-@pytest.fixture(scope="module")
-def model_file(tmp_path_factory):
-    return write_smplx_model(tmp_path_factory.mktemp("model") / "SMPLX_NEUTRAL.npz")
+from tests.subjects.smplx_model import N_VERTICES
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,8 @@
 """datagen's public API: the stable surface that sesdf and outside trainers import (nothing else of datagen).
 
-- Shards: `ShardDataset` (reads a shard folder: records, views, samples, body fits).
+- Shards: `ShardDataset` (reads a shard folder: records, views, samples, body fits); as torch datasets of
+  tensors: `TorchShardDataset` (iterable; splits shards over DDP ranks and loader workers),
+  `TorchShardMapDataset`, `collate_records` (docs/loading.md).
 - The camera convention: `Camera`, `framing_half_height` (docs/conventions.md).
 - Body features and surface sampling: `body_features`, `sample_surface`, `face_areas_and_normals`,
   `vertex_normals`; meshes: `read_mesh_geometry`; body fits: `BodyFit`.
@@ -31,6 +33,7 @@ if TYPE_CHECKING:  # imported on first use (see __getattr__)
     from datagen.sample.body_features import body_features
     from datagen.sample.surface import face_areas_and_normals, sample_surface
     from datagen.shards.reader import ShardDataset
+    from datagen.shards.torch_dataset import TorchShardDataset, TorchShardMapDataset, collate_records
     from datagen.subjects.meshio import read_mesh_geometry
     from datagen.subjects.normals import vertex_normals
     from datagen.subjects.record import BodyFit
@@ -39,6 +42,9 @@ _LAZY = {
     "BodyFit": "datagen.subjects.record",
     "SelfCalibSettings": "datagen.fit.selfcalib",
     "ShardDataset": "datagen.shards.reader",
+    "TorchShardDataset": "datagen.shards.torch_dataset",
+    "TorchShardMapDataset": "datagen.shards.torch_dataset",
+    "collate_records": "datagen.shards.torch_dataset",
     "body_features": "datagen.sample.body_features",
     "face_areas_and_normals": "datagen.sample.surface",
     "read_mesh_geometry": "datagen.subjects.meshio",
@@ -57,10 +63,13 @@ __all__ = [
     "OutputError",
     "SelfCalibSettings",
     "ShardDataset",
+    "TorchShardDataset",
+    "TorchShardMapDataset",
     "atomic_file",
     "atomic_write_bytes",
     "body_features",
     "check_output_folder",
+    "collate_records",
     "face_areas_and_normals",
     "fail",
     "framing_half_height",

@@ -212,6 +212,32 @@ def verify_command(
         raise typer.Exit(1)
 
 
+@app.command("export")
+def export_command(
+    shards: Annotated[Path, typer.Argument(help="Shard folder (with manifest.json).")],
+    out: Annotated[Path, typer.Argument(help="Folder to write the layout into.")],
+    format: Annotated[str, typer.Option("--format", help="pifu | icon (docs/export.md).")],
+    val: Annotated[str, typer.Option("--val", help="Comma-separated held-out subject ids (val.txt).")] = "",
+    load_size: Annotated[int, typer.Option("--load-size", help="PIFu's --loadSize: the side of RENDER/MASK.")] = 512,
+) -> None:
+    """Write the shards in PIFu's or ICON's own folder layout, ready for their dataloaders."""
+    from datagen.export import export
+
+    def report(sid, result) -> None:
+        line = f"failed: {result.failures[sid]}" if sid in result.failures else "ok"
+        typer.echo(f"{sid}: {line} ({result.seconds[sid]:.2f} s)")
+
+    ids = tuple(s.strip() for s in val.split(",") if s.strip())
+    result = export(shards, out, format, val=ids, load_size=load_size, progress=report)
+    for note in dict.fromkeys(result.notes):
+        typer.echo(f"note: {note}")
+    per = sum(result.seconds.values()) / max(len(result.seconds), 1)
+    typer.echo(f"{len(result.subjects)} subjects exported ({per:.2f} s per subject), {len(result.failures)} failed; "
+               f"summary in {result.out / 'export.json'}")
+    if result.failures:
+        raise typer.Exit(1)
+
+
 @app.command("render")
 def render_command(
     path: Annotated[Path, typer.Argument(help="One subject (folder, subject.toml, scan file) or a dataset folder.")],

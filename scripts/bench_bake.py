@@ -10,7 +10,11 @@
 2. one whole subject baked at paper settings (recipe defaults: 360 views, 512x512, spp 4, AOVs, 5,000 + 5,000
    points), in this process, seconds per subject;
 3. shard write and read (cold, page cache dropped for the file) MB/s and records/s;
-4. bytes per subject against PIFu's loose-file layout (JPEG render + PNG mask + params .npy per view).
+4. bytes per subject against PIFu's loose-file layout (JPEG render + PNG mask + params .npy per view);
+5. (--scan-bytes, alone) shard bytes per subject with and without the scan ([shards] scan, scan_texture) at
+   the demo and thuman360 recipes, and the scan member of a THUman-sized (~300k-face) scan.
+
+    HF_HUB_OFFLINE=1 .venv/bin/python scripts/bench_bake.py --scan-bytes
 """
 
 from __future__ import annotations
@@ -189,9 +193,10 @@ def bench_io(shards: Path, work: Path) -> list[ShardView]:
     target.mkdir()
     t = time.perf_counter()
     with ShardWriter(target, "w") as w:
+        w.write_subject({}, "bench", [v.yaw_deg for v in shard_views], [v.pitch_deg for v in shard_views])
         for v in shard_views:
             w.add_view(v)
-        index = w.finish({}, "bench")
+        index = w.finish()
     t_w = time.perf_counter() - t
     print(
         f"   write (PNG + EXR encoding, SHA-256, fsync, rename, index): {index['bytes'] / t_w / 1e6:.0f} MB/s "
@@ -213,10 +218,12 @@ def _image_only_shard(folder: Path, rec, views, **writer_options) -> list[Path]:
         w.add_body(rec.body_vertices, rec.body_faces)
         for k in range(rec.num_sample_sets):
             w.add_sample_set(rec.samples(k))
+        w.write_subject({}, "bench", [v.yaw_deg for v in views], [v.pitch_deg for v in views])
         for v in views:
             w.add_view(replace(v, aovs={}))
-        w.finish({}, "bench")
+        w.finish()
     return list(folder.iterdir())
+
 
 def bench_size(shards: Path, views: list[ShardView], work: Path) -> None:
     print("\n4. bytes per subject on disk (allocated blocks)")
@@ -256,6 +263,58 @@ def bench_size(shards: Path, views: list[ShardView], work: Path) -> None:
     print(f"   our shard as baked (PNG rgb + EXR AOVs): {ours / 1e6:.1f} MB")
 
 
+def _member_bytes(rec, suffixes: tuple[str, ...]) -> int:
+    """Bytes the named members take in the tar: data padded to 512-byte blocks plus one header block each."""
+    block = 512
+    return sum(block + -(-m["size"] // block) * block for m in rec.index["members"] if m["name"].endswith(suffixes))
+
+
+def bench_scan_bytes(dataset: Path, work: Path) -> None:
+    from datagen.shards import layout
+    from datagen.shards.settings import ShardSettings
+
+    print("\n5. shard bytes per subject with and without the scan ([shards] scan / scan_texture)")
+    subject = load_canonical(dataset)
+    print(f"   subject: scan {len(subject.scan.vertices):,} vertices, {len(subject.scan.faces):,} faces, "
+          f"texture {None if subject.scan.texture is None else subject.scan.texture.shape}")
+    for name in ("demo", "thuman360"):
+        base = load_recipe(f"render_configs/{name}.toml")
+        # demo: all three baked; thuman360 (minutes per bake): baked once with both, the members subtracted
+        # (the other members are byte-identical, as the demo rows check).
+        options = ((False, False), (True, False), (True, True)) if name == "demo" else ((True, True),)
+        sizes, others = {}, set()
+        for scan, texture in options:
+            out = work / f"{name}_{scan}_{texture}"
+            recipe = replace(base, shards=ShardSettings(scan=scan, scan_texture=texture))
+            t = time.perf_counter()
+            bake(dataset, recipe, out, executor=SerialExecutor(), log_path=work / f"{out.name}.jsonl")
+            rec = ShardDataset(out).subject(ShardDataset(out).subject_ids[0])
+            sizes[(scan, texture)] = rec.path.stat().st_size
+            scan_part = _member_bytes(rec, (".scan.npz",))
+            texture_part = _member_bytes(rec, (".texture.png",))
+            kept = {(m["name"], m["sha256"]) for m in rec.index["members"]
+                    if not m["name"].endswith((".scan.npz", ".texture.png", ".json"))}
+            others.add(frozenset(kept))
+            print(f"   {name} ({base.render.views} views {base.render.width}x{base.render.height}), scan={scan}, "
+                  f"scan_texture={texture}: {sizes[(scan, texture)] / 1e6:.2f} MB "
+                  f"(scan member {scan_part / 1e6:.2f} MB, texture member {texture_part / 1e6:.2f} MB; "
+                  f"bake {time.perf_counter() - t:.0f} s)")
+            if name != "demo":
+                without = sizes[(scan, texture)] - scan_part - texture_part
+                print(f"   {name} without the scan (the same shard less those two members): {without / 1e6:.2f} MB; "
+                      f"the scan adds {scan_part / without:.1%}, scan + texture {(scan_part + texture_part) / without:.1%}")
+        if name == "demo":
+            print(f"   demo: other members byte-identical across the three: {len(others) == 1}")
+    dense = dense_scan(subject.scan)
+    from datagen.subjects.normals import vertex_normals
+
+    normals, _ = vertex_normals(dense.vertices, dense.faces)
+    arrays = {"vertices": dense.vertices.astype(np.float32), "faces": dense.faces.astype(np.int32),
+              "normals": normals.astype(np.float32), "uv": np.zeros((len(dense.vertices), 2), np.float32)}
+    print(f"   a THUman-sized scan ({len(dense.vertices):,} vertices, {len(dense.faces):,} faces, with uv): "
+          f"{layout.scan_member('x')} {len(encode.encode_npz(arrays)) / 1e6:.2f} MB")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -263,6 +322,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="36 views instead of 360")
     parser.add_argument("--queries", action="store_true", help="part 1 only: labels + body features")
     parser.add_argument("--recipe", type=Path, default=None, help="recipe to bake (default: paper settings)")
+    parser.add_argument("--scan-bytes", action="store_true", help="part 5 only: shard bytes with/without the scan")
     args = parser.parse_args()
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     recipe = load_recipe(args.recipe) if args.recipe else Recipe(name="paper")
@@ -275,6 +335,9 @@ def main() -> None:
     work = Path(tempfile.mkdtemp(prefix="bench_bake_"))
     try:
         dataset = make_dataset(work / "dataset")
+        if args.scan_bytes:
+            bench_scan_bytes(dataset, work)
+            return
         bench_queries(load_canonical(dataset))
         if args.queries:
             return

@@ -50,6 +50,7 @@ def prepare_data(
 ):
     """Synthesise (or reuse) the subjects and bake train/test shards; `extra_recipe` is appended to the recipe."""
     from datagen.run.bake import bake
+    from datagen.subjects.prepare import SubjectOptions
     from datagen.synth.generate import SynthOptions, synthesize_dataset
 
     t0 = time.perf_counter()
@@ -64,12 +65,14 @@ def prepare_data(
     for name, members in splits.items():
         split_dir = out / f"{name}_subjects"
         split_dir.mkdir(parents=True, exist_ok=True)
-        for f in members:  # the split folders link to the synthesised subjects
+        # The split folders link to the synthesised subjects, which lie outside them: allowed explicitly.
+        linked = SubjectOptions(allow_outside_inputs=True)
+        for f in members:
             link = split_dir / f.name
             if not link.exists():
                 link.symlink_to(f.resolve(), target_is_directory=True)
         t0 = time.perf_counter()
-        result = bake(split_dir, recipe, out / f"{name}_shards", workers=workers)
+        result = bake(split_dir, recipe, out / f"{name}_shards", workers=workers, subject_options=linked)
         t_bake += time.perf_counter() - t0
         if result.failures:
             raise SystemExit(f"bake failures: {result.failures}")

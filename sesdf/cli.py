@@ -171,7 +171,11 @@ def eval_command(
     ] = None,
     samples: Annotated[
         int | None,
-        typer.Option("--samples", help="Surface samples per mesh (default: the checkpoint's eval config)."),
+        typer.Option(
+            "--samples",
+            help="Surface samples per mesh for the G_s columns; ICON's use its 1,000 (default: the "
+            "checkpoint's eval config).",
+        ),
     ] = None,
     meshes: Annotated[bool, typer.Option("--meshes", help="Also write the meshes to OUT/meshes.")] = False,
     subjects: Annotated[
@@ -188,7 +192,8 @@ def eval_command(
         ),
     ] = None,
 ) -> None:
-    """Reconstruct every test subject; print Chamfer / P2S (cm) and normal consistency per subject and mean."""
+    """Reconstruct every test subject; print ICON's Chamfer / P2S (cm) and normal error against the scan, the
+    G_s columns of earlier tables, and the body fit alone as a row, per subject and mean."""
     from sesdf.evaluate import eval_settings, evaluate
 
     try:
@@ -202,7 +207,8 @@ def eval_command(
         )
 
         def progress(r) -> None:
-            typer.echo(f"  {r.subject}: Chamfer {r.chamfer_cm:.3f} cm, P2S {r.p2s_cm:.3f} cm", err=True)
+            typer.echo(f"  {r.subject}: Chamfer {r.icon_chamfer_cm:.3f} cm, P2S {r.icon_p2s_cm:.3f} cm, "
+                       f"normal error {r.icon_normal_error:.4f}", err=True)  # fmt: skip
 
         ids = [x for x in subjects.split(",") if x] if subjects else None
         if out is not None:
@@ -247,7 +253,7 @@ def preview_command(
     yaws: Annotated[str, typer.Option("--yaws", help="Comma-separated yaws, one row each.")] = "0,90",
     size: Annotated[int, typer.Option("--size", min=16, help="Panel height in pixels.")] = 256,
 ) -> None:
-    """A picture, one row per yaw: input view | ground truth (its G_s samples) | the mesh."""
+    """A picture, one row per yaw: input view | ground truth (the scan; G_s samples without it) | the mesh."""
     from sesdf.preview import preview_file
 
     try:

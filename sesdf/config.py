@@ -213,11 +213,14 @@ class ReconstructConfig:
 class EvalConfig:
     yaws_deg: tuple[float, ...] = (0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0)
     mode: str = "single"  # single: one reconstruction per view, averaged; fused: one from all views
-    samples: int = 10000  # surface samples per mesh for Chamfer / P2S / normal consistency
+    samples: int = 10000  # surface samples per mesh for the G_s columns (ICON's columns use its 1,000)
     seed: int = 0
     body_fit: str = "exact"  # exact | perturbed (the shard's perturbed copy 0 replaces the exact fit)
+    normal_image_size: int = 512  # ICON's normal-error renders (ICON: 512 px)
 
     def validate(self) -> tuple[str, str] | None:
+        if self.normal_image_size < 16:
+            return "normal_image_size", "must be at least 16 pixels"
         if not self.yaws_deg:
             return "yaws_deg", "must list at least one yaw"
         if self.mode not in EVAL_MODES:

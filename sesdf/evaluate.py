@@ -2,9 +2,15 @@
 
 Views: the shard views nearest the yaws 0, 45, ..., 315 (the paper's protocol). Mode "single" reconstructs
 from each view alone and averages a subject's scores over its views (single-view results); mode "fused"
-reconstructs once from all of them (multi-view). Ground truth: the subject's G_s samples (all sample
-sets) and their normals; see sesdf/metrics.py for the distance conventions. Body: the exact fit, or with
-`eval.body_fit = "perturbed"` the shard's perturbed copy 0 (robustness to an imperfect test-time fit).
+reconstructs once from all of them (multi-view). Body: the exact fit, or with `eval.body_fit =
+"perturbed"` the shard's perturbed copy 0 (robustness to an imperfect test-time fit).
+
+Two sets of columns (sesdf/metrics.py for the definitions): ICON's protocol against the scan mesh from the
+shards (Chamfer, P2S, 4-view normal-image error), and, for continuity with earlier tables, the G_s columns
+(Chamfer and P2S against the subject's G_s sample cloud, Occupancy Networks' normal consistency). For a
+shard without the scan the ICON Chamfer / P2S fall back to the G_s values (marked *) and the normal
+error is n/a. Every table carries the "body fit only" row: the conditioning body's own SDF through the
+same grid and clean-up, scored the same way.
 """
 
 from __future__ import annotations
@@ -22,17 +28,24 @@ from datagen.api import InputError
 from sesdf.checkpoint import atomic_write_text
 from sesdf.config import EvalConfig, ReconstructConfig
 from sesdf.data import open_dataset, perturbed_fit_count
-from sesdf.metrics import SurfaceTruth, mesh_metrics
+from sesdf.metrics import ICON_SAMPLES, ScanTruth, SurfaceTruth, icon_metrics, mesh_metrics
+from sesdf.normal_images import ICON_SIZE
 from sesdf.reconstruct import (
     BodyGridFeatures,
     body_grid,
+    body_only_mesh,
     load_model,
     prepare_views,
     reconstruct_mesh,
     save_mesh,
 )
 
-METRICS = ("chamfer_cm", "p2s_cm", "normal_consistency")
+GS_METRICS = ("chamfer_cm", "p2s_cm", "normal_consistency")  # against the G_s samples (earlier tables)
+ICON_METRICS = ("icon_chamfer_cm", "icon_p2s_cm", "icon_normal_error")  # ICON's protocol against the scan
+METRICS = ICON_METRICS + GS_METRICS
+BODY_ROW = "body fit only"
+# The body-only row's random stream: no view has this yaw (x 1000) in the model rows' seeds.
+BODY_SEED = 360_000
 
 
 @dataclass
@@ -43,55 +56,92 @@ class SubjectScore:
     p2s_cm: float
     normal_consistency: float
     empty: int = 0  # reconstructions that found no surface (left out of the means)
+    icon_chamfer_cm: float = float("nan")
+    icon_p2s_cm: float = float("nan")
+    icon_normal_error: float = float("nan")
+    truth: str = "scan"  # ICON columns against "scan", or "samples" (G_s fallback: shard without the scan)
 
 
 @dataclass
 class EvalReport:
     rows: list[SubjectScore]
     settings: dict = field(default_factory=dict)
+    body_rows: list[SubjectScore] = field(default_factory=list)  # the body fit alone, one per subject
 
     def mean(self) -> dict[str, float]:
-        return {k: _nanmean([getattr(r, k) for r in self.rows]) for k in METRICS}
+        return _means(self.rows)
+
+    def body_mean(self) -> dict[str, float]:
+        return _means(self.body_rows)
 
     def to_csv(self) -> str:
         buf = io.StringIO()
         w = csv.writer(buf)
-        w.writerow(["subject", "yaws_deg", *METRICS, "empty"])
-        for r in self.rows:
-            w.writerow(
-                [
-                    r.subject,
-                    " ".join(f"{y:g}" for y in r.yaws),
-                    *(f"{getattr(r, k):.4f}" for k in METRICS),
-                    r.empty,
-                ]
-            )
-        m = self.mean()
-        w.writerow(["mean", "", *(f"{m[k]:.4f}" for k in METRICS), sum(r.empty for r in self.rows)])
+        w.writerow(["subject", "source", "yaws_deg", *METRICS, "icon_truth", "empty"])
+
+        def row(name: str, source: str, yaws: str, values: dict, truth: str, empty: int) -> None:
+            w.writerow([name, source, yaws, *(f"{values[k]:.4f}" for k in METRICS), truth, empty])
+
+        for src, rows in (("model", self.rows), (BODY_ROW, self.body_rows)):
+            for r in rows:
+                row(r.subject, src, " ".join(f"{y:g}" for y in r.yaws), _values(r), r.truth, r.empty)
+        if self.body_rows:
+            row(BODY_ROW, BODY_ROW, "", self.body_mean(), _truth(self.body_rows), _empty(self.body_rows))
+        row("mean", "model", "", self.mean(), _truth(self.rows), _empty(self.rows))
         return buf.getvalue()
 
     def to_markdown(self) -> str:
         s = self.settings
         lines = [
             f"Mode **{s.get('mode')}**, {s.get('body_fit', 'exact')} body fit, grid {s.get('resolution')}, "
-            f"{s.get('samples')} samples per surface. "
-            "Chamfer = (gt->pred + pred->gt) / 2 and P2S = gt samples -> predicted mesh, mean point-to-surface "
-            "distances in cm; NC = normal consistency (mean |cos|, both directions; 1 is best).",
+            f"{s.get('samples')} G_s-column samples per surface. ICON protocol against the scan: Chamfer = "
+            "(gt->pred + pred->gt) / 2 and P2S = gt -> pred, mean point-to-surface distances in cm of "
+            f"{s.get('icon_samples')} samples; normal error = ICON's 4-view normal-image error "
+            f"({s.get('normal_image_size')} px; 0 is best). G_s columns (earlier tables): the same distances "
+            "against the G_s sample cloud, NC = normal consistency (mean |cos|, both directions; 1 is best).",
+        ]
+        if any(r.truth != "scan" for r in self.rows):
+            lines.append("* these shards hold no scan: ICON Chamfer / P2S fall back to the G_s cloud.")
+        lines += [
             "",
-            "| subject | views (yaw) | Chamfer (cm) | P2S (cm) | NC |",
-            "| --- | --- | ---: | ---: | ---: |",
+            "| subject | views (yaw) | Chamfer (cm) | P2S (cm) | Normal err | "
+            "Chamfer G_s (cm) | P2S G_s (cm) | NC |",
+            "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |",
         ]
         for r in self.rows:
             yaws = ", ".join(f"{y:g}" for y in r.yaws)
             note = f" ({r.empty} empty)" if r.empty else ""
-            lines.append(
-                f"| {r.subject}{note} | {yaws} | {_fmt(r.chamfer_cm)} | {_fmt(r.p2s_cm)} | {_fmt(r.normal_consistency)} |"
-            )
-        m = self.mean()
-        lines.append(
-            f"| **mean** | | **{_fmt(m['chamfer_cm'])}** | **{_fmt(m['p2s_cm'])}** | **{_fmt(m['normal_consistency'])}** |"
-        )
+            lines.append(f"| {r.subject}{note} | {yaws} | {_cells(_values(r), r.truth)} |")
+        lines.append(f"| **mean** | | {_cells(self.mean(), _truth(self.rows), bold=True)} |")
+        if self.body_rows:
+            label = BODY_ROW if s.get("body_fit", "exact") == "exact" else f"{BODY_ROW} ({s['body_fit']})"
+            empty = _empty(self.body_rows)
+            note = f" ({empty} empty)" if empty else ""
+            lines.append(f"| {label}{note} | | {_cells(self.body_mean(), _truth(self.body_rows))} |")
         return "\n".join(lines) + "\n"
+
+
+def _values(r: SubjectScore) -> dict[str, float]:
+    return {k: getattr(r, k) for k in METRICS}
+
+
+def _means(rows: list[SubjectScore]) -> dict[str, float]:
+    return {k: _nanmean([getattr(r, k) for r in rows]) for k in METRICS}
+
+
+def _truth(rows: list[SubjectScore]) -> str:
+    return "scan" if all(r.truth == "scan" for r in rows) else "samples"
+
+
+def _empty(rows: list[SubjectScore]) -> int:
+    return sum(r.empty for r in rows)
+
+
+def _cells(values: dict[str, float], truth: str, bold: bool = False) -> str:
+    mark = "" if truth == "scan" else "*"
+    cells = [_fmt(values[k]) + (mark if k != "icon_normal_error" else "") for k in ICON_METRICS]
+    cells += [_fmt(values[k]) for k in GS_METRICS]
+    return " | ".join(f"**{c}**" if bold else c for c in cells)
 
 
 def _fmt(x: float) -> str:
@@ -122,12 +172,39 @@ def subject_truth(rec) -> SurfaceTruth:
     )
 
 
+def subject_scan(rec) -> ScanTruth | None:
+    """The scan from the shard (canonical frame, its ground-truth normals), or None for a shard without it."""
+    if not getattr(rec, "has_scan", False):
+        return None
+    scan = rec.scan()
+    return ScanTruth(scan.vertices, scan.faces, scan.normals)
+
+
 def eval_body_vertices(rec, body_fit: str) -> np.ndarray:
     """The body the reconstruction conditions on: the exact fit, or perturbed copy 0."""
     if body_fit == "exact":
         return rec.body_vertices
     perturbed_fit_count(rec, "eval.body_fit", body_fit)
     return rec.body_vertices_of(0)
+
+
+def score_mesh(
+    vertices: np.ndarray, faces: np.ndarray, truth: SurfaceTruth, scan: ScanTruth | None, samples: int,
+    rng: np.random.Generator, normal_image_size: int = ICON_SIZE,
+) -> dict[str, float]:  # fmt: skip
+    """Every column of the table for one mesh. The G_s columns draw from `rng` first, as they always did, so
+    their values match earlier tables; the ICON columns continue the same stream."""
+    m = mesh_metrics(vertices, faces, truth, samples, rng)
+    if scan is None:
+        icon = {"chamfer_cm": m["chamfer_cm"], "p2s_cm": m["p2s_cm"], "normal_error": float("nan")}
+    else:
+        icon = icon_metrics(vertices, faces, scan, rng, size=normal_image_size)
+    return {**{k: m[k] for k in GS_METRICS}, **{f"icon_{k}": v for k, v in icon.items()}}
+
+
+def _subject_row(sid: str, yaws: list[float], scores: list[dict], empty: int, truth: str) -> SubjectScore:
+    return SubjectScore(sid, yaws, **{k: _nanmean([s[k] for s in scores]) for k in METRICS}, empty=empty,
+                        truth=truth)  # fmt: skip
 
 
 def evaluate(
@@ -147,12 +224,13 @@ def evaluate(
     missing = sorted(set(ids) - set(ds.subject_ids))
     if missing:
         raise InputError(f"no subject {missing[0]!r} in these shards", shards)
-    rows = []
+    rows, body_rows = [], []
     for sid in ids:
         rec = ds.subject(sid)
         picks = nearest_views(rec.yaws_deg, ecfg.yaws_deg)
         views = [rec.view(i) for i in picks]
-        truth = subject_truth(rec)
+        truth, scan = subject_truth(rec), subject_scan(rec)
+        kind = "scan" if scan is not None else "samples"
         body_v = eval_body_vertices(rec, ecfg.body_fit)
         grid = body_grid(body_v, rcfg.resolution, rcfg.padding)
         feats = BodyGridFeatures(body_v.astype(np.float64), rec.body_faces, grid, rcfg.chunk)
@@ -162,19 +240,17 @@ def evaluate(
             inputs = prepare_views([(v.rgb, v.mask, v.camera) for v in group], cfg.model.image_size)
             verts, faces = reconstruct_mesh(model, inputs, feats, rcfg)
             rng = np.random.default_rng([ecfg.seed, *[int(round(v.yaw_deg * 1000)) for v in group]])
-            m = mesh_metrics(verts, faces, truth, ecfg.samples, rng)
+            scores.append(score_mesh(verts, faces, truth, scan, ecfg.samples, rng, ecfg.normal_image_size))
             empty += int(len(faces) == 0)
-            scores.append(m)
             if save_meshes and out_dir is not None and len(faces):
                 tag = "_".join(f"{v.yaw_deg:g}" for v in group)
                 save_mesh(Path(out_dir) / "meshes" / f"{sid}_yaw{tag}.obj", verts, faces)
-        row = SubjectScore(
-            sid,
-            [float(v.yaw_deg) for v in views],
-            *(_nanmean([s[k] for s in scores]) for k in METRICS),
-            empty=empty,
-        )
+        row = _subject_row(sid, [float(v.yaw_deg) for v in views], scores, empty, kind)
         rows.append(row)
+        bv, bf = body_only_mesh(feats, rcfg)
+        body = score_mesh(bv, bf, truth, scan, ecfg.samples, np.random.default_rng([ecfg.seed, BODY_SEED]),
+                          ecfg.normal_image_size)  # fmt: skip
+        body_rows.append(_subject_row(sid, [], [body], int(len(bf) == 0), kind))
         if on_subject:
             on_subject(row)
     settings = {
@@ -183,8 +259,10 @@ def evaluate(
         "samples": ecfg.samples,
         "yaws": list(ecfg.yaws_deg),
         "body_fit": ecfg.body_fit,
+        "icon_samples": ICON_SAMPLES,
+        "normal_image_size": ecfg.normal_image_size,
     }
-    report = EvalReport(rows, settings)
+    report = EvalReport(rows, settings, body_rows)
     if out_dir is not None:
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)

@@ -11,6 +11,14 @@
 - Normal consistency (Occupancy Networks' definition): mean |cos| between a sample's normal and the
   normal at its closest point on the other surface, both directions averaged (1 = perfect). ICON's
   variant renders normal images instead; this one needs no renderer and is exact for known shapes.
+
+ICON's protocol (`icon_metrics`, lib/dataset/Evaluator.py of YuliangXiu/ICON), against the scan mesh:
+- Chamfer and P2S as above with 1,000 area-uniform samples per surface, exact point-to-triangle both ways.
+- Normal error: normal images of both meshes from 4 orthographic views (yaw 0, 90, 180, 270; 512 px,
+  the scan framed as PIFu/ICON frame it), normals mapped to [0, 1] as (n + 1) / 2 on a background of 0.5
+  (0 in [-1, 1]); per view the mean over all pixels (unmasked) of the squared L2 difference, summed over
+  the 4 views (ICON: `((src - tgt) ** 2).sum(channels).mean() * 4` over the 4-image grid). 0 is best; a
+  pixel only one mesh covers costs 0.25 there.
 """
 
 from __future__ import annotations
@@ -22,8 +30,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from datagen.api import face_areas_and_normals, sample_surface, vertex_normals
+from sesdf.normal_images import ICON_SIZE, icon_cameras, render_normals
 
 CM = 100.0
+ICON_SAMPLES = 1000  # ICON's calculate_chamfer_p2s(num_samples=1000)
 
 
 @dataclass(frozen=True)
@@ -105,3 +115,51 @@ def mesh_metrics(
         "gt_samples": len(gt_points),
         "pred_samples": len(pred.points),
     }
+
+
+class ScanTruth:
+    """The scan mesh in the canonical frame with its ground-truth vertex normals; its ICON normal images are
+    rendered once and reused for every prediction scored against it."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray):
+        self.vertices = np.asarray(vertices, dtype=np.float64)
+        self.faces = np.asarray(faces, dtype=np.int64)
+        self.normals = np.asarray(normals, dtype=np.float64)
+        self._images: dict[int, list[np.ndarray]] = {}
+
+    def cameras(self, size: int):
+        return icon_cameras(self.vertices, size)
+
+    def normal_images(self, size: int) -> list[np.ndarray]:
+        if size not in self._images:
+            self._images[size] = [
+                render_normals(self.vertices, self.faces, self.normals, c)[0] for c in self.cameras(size)
+            ]
+        return self._images[size]
+
+
+def normal_image_error(
+    vertices: np.ndarray, faces: np.ndarray, scan: ScanTruth, size: int = ICON_SIZE
+) -> float:
+    """ICON's normal error of a predicted mesh (its own vertex normals) over the 4 views (module docstring)."""
+    normals, _ = vertex_normals(vertices, faces, None)
+    total = 0.0
+    for cam, gt in zip(scan.cameras(size), scan.normal_images(size), strict=True):
+        pred, _ = render_normals(vertices, faces, normals, cam)
+        total += float((((pred - gt) * 0.5) ** 2).sum(axis=2).mean())
+    return total
+
+
+def icon_metrics(
+    vertices: np.ndarray, faces: np.ndarray, scan: ScanTruth, rng: np.random.Generator,
+    samples: int = ICON_SAMPLES, size: int = ICON_SIZE,
+) -> dict[str, float]:  # fmt: skip
+    """ICON's Chamfer and P2S (cm) and normal-image error of a predicted mesh against the scan."""
+    if len(faces) == 0:
+        return {"chamfer_cm": float("nan"), "p2s_cm": float("nan"), "normal_error": float("nan")}
+    gt = sample_mesh(scan.vertices, scan.faces, samples, rng)
+    pred = sample_mesh(vertices, faces, samples, rng)
+    p2s = float(point_to_mesh(gt.points, vertices, faces)[0].mean()) * CM
+    back = float(point_to_mesh(pred.points, scan.vertices, scan.faces)[0].mean()) * CM
+    err = normal_image_error(vertices, faces, scan, size)
+    return {"chamfer_cm": 0.5 * (p2s + back), "p2s_cm": p2s, "normal_error": err}

@@ -1,7 +1,9 @@
-"""A picture of a result next to its ground truth, from the shards alone (which hold no scan mesh).
+"""A picture of a result next to its ground truth, from the shards alone.
 
-Panels per yaw: the input view (shard RGB), the ground truth as its G_s samples splatted with their
-normals, the predicted mesh ray-cast (sesdf/occlusion.py) and shaded by its normals. Normals are shown in
+Panels per yaw: the input view (shard RGB), the ground truth, the predicted mesh ray-cast
+(sesdf/occlusion.py) and shaded by its face normals. The ground truth is the scan from the shard, ray-cast
+the same way with its ground-truth normals blended smoothly; a shard baked without the scan falls back to
+its G_s samples splatted with their normals (speckled where the samples are sparse). Normals are shown in
 camera space (x right, y up, z towards the viewer) as colours n * 0.5 + 0.5.
 """
 
@@ -13,11 +15,21 @@ import numpy as np
 from PIL import Image
 
 from datagen.api import Camera, atomic_write_bytes, face_areas_and_normals
+from sesdf.normal_images import render_normals
 from sesdf.occlusion import nearest_hits
 
 
-def mesh_normal_image(vertices: np.ndarray, faces: np.ndarray, camera: Camera) -> np.ndarray:
-    """(H, W, 3) uint8: the mesh seen by `camera`, coloured by camera-space face normals; white background."""
+def mesh_normal_image(
+    vertices: np.ndarray, faces: np.ndarray, camera: Camera, vertex_normals: np.ndarray | None = None
+) -> np.ndarray:
+    """(H, W, 3) uint8: the mesh seen by `camera`, coloured by camera-space normals (the faces', or
+    `vertex_normals` blended across each face); white background."""
+    if vertex_normals is not None:
+        world, hit = render_normals(vertices, faces, vertex_normals, camera)
+        img = np.full((camera.height * camera.width, 3), 255, np.uint8)
+        n = camera.normals_to_camera(world.reshape(-1, 3)[hit.ravel()])
+        img[hit.ravel()] = np.clip((n * 0.5 + 0.5) * 255, 0, 255).astype(np.uint8)
+        return img.reshape(camera.height, camera.width, 3)
     pix = camera.pixel_centers()
     # Points on the camera's far side along each pixel's ray: the nearest hit is the visible surface.
     far = camera.unproject(pix, np.full(len(pix), 2 * camera.distance))
@@ -83,10 +95,8 @@ def save_png(path: str | Path, image: np.ndarray) -> Path:
 def result_picture(
     rec, vertices: np.ndarray, faces: np.ndarray, view_indices: list[int], size: int = 256
 ) -> np.ndarray:
-    """Rows: one per view index of the shard record: input | ground truth (samples) | prediction."""
-    sets = [rec.samples(k) for k in range(rec.num_sample_sets)]
-    gt_p = np.concatenate([s["surface_points"] for s in sets]).astype(np.float64)
-    gt_n = np.concatenate([s["surface_normals"] for s in sets]).astype(np.float64)
+    """Rows: one per view index of the shard record: input | ground truth (the scan, or the G_s samples of a
+    shard without it) | prediction."""
     rows = []
     for i in view_indices:
         view = rec.view(i)
@@ -95,11 +105,19 @@ def result_picture(
         big = Camera(int(round(cam.width * scale)), size, cam.yaw_deg, cam.pitch_deg, cam.projection, cam.half_height,
                      cam.fov_deg, cam.distance, cam.target)  # fmt: skip
         rgb = np.asarray(Image.fromarray(view.rgb).resize((big.width, big.height), Image.BILINEAR))
-        radius = max(1, int(round(size / 256)))
-        rows.append(
-            [rgb, points_normal_image(gt_p, gt_n, big, radius), mesh_normal_image(vertices, faces, big)]
-        )
+        rows.append([rgb, ground_truth_image(rec, big), mesh_normal_image(vertices, faces, big)])
     return comparison_sheet(rows)
+
+
+def ground_truth_image(rec, camera: Camera) -> np.ndarray:
+    """The ground-truth panel: the shard's scan with its normals, or its G_s samples splatted."""
+    if rec.has_scan:
+        scan = rec.scan()
+        return mesh_normal_image(scan.vertices, scan.faces, camera, scan.normals)
+    sets = [rec.samples(k) for k in range(rec.num_sample_sets)]
+    gt_p = np.concatenate([s["surface_points"] for s in sets]).astype(np.float64)
+    gt_n = np.concatenate([s["surface_normals"] for s in sets]).astype(np.float64)
+    return points_normal_image(gt_p, gt_n, camera, max(1, int(round(camera.height / 256))))
 
 
 def preview_file(mesh: str | Path, shards: str | Path, subject: str, out: str | Path, yaws: tuple[float, ...],

@@ -155,6 +155,13 @@ def reconstruct_mesh(
     return largest_component(v, f) if cfg.largest_component else (v, f)
 
 
+def body_only_mesh(body: BodyGridFeatures, cfg: ReconstructConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The body fit alone through the model's grid and clean-up: marching cubes of its own SDF (inside
+    negative, by winding number) at 0, the baseline a reconstruction must beat."""
+    v, f = extract_mesh(-body.sdf.reshape(body.grid.shape), body.grid, 0.0)
+    return largest_component(v, f) if cfg.largest_component else (v, f)
+
+
 def load_model(ckpt: str | Path, device: str = "auto") -> tuple[SeSDFNet, SesdfConfig]:
     from sesdf.config import resolve_device
 

@@ -19,10 +19,11 @@ LAYERS = {
     "render": 3,
     "sample": 4,
     "shards": 5,
-    "fit": 6,
-    "run": 7,  # the pipeline: recipe, subject loop, executors, batch commands
-    "api": 8,  # the public surface sesdf and outside trainers use
-    "cli": 9,
+    "export": 6,  # shards -> PIFu / ICON folder layouts
+    "fit": 7,
+    "run": 8,  # the pipeline: recipe, subject loop, executors, batch commands
+    "api": 9,  # the public surface sesdf and outside trainers use
+    "cli": 10,
 }
 
 

@@ -65,23 +65,61 @@ EXR_COMPRESSION = {
 }
 
 
+def exr_channels(name: str, ndim_or_channels: int) -> str:
+    """The conventional EXR channel names of AOV `name`: one letter per channel, in array order.
+
+    Depth is `Z` (distance along the camera's -z), other single-channel AOVs (masks) `Y`; normals and
+    positions are vectors `X`,`Y`,`Z`; colours (albedo) `R`,`G`,`B`[,`A`].
+    """
+    if ndim_or_channels == 1:
+        return "Z" if "depth" in name else "Y"
+    if ndim_or_channels == 3 and ("normal" in name or "position" in name):
+        return "XYZ"
+    names = {3: "RGB", 4: "RGBA"}.get(ndim_or_channels)
+    if names is None:
+        raise ValueError(f"AOV '{name}' has {ndim_or_channels} channels; expected 1, 3 or 4")
+    return names
+
+
 def encode_exr(name: str, image: np.ndarray, compression: str = "zip") -> bytes:
-    """A float AOV, (H, W) or (H, W, C), as a scanline OpenEXR (`compression`: the recipe's exr_compression)."""
+    """A float AOV, (H, W) or (H, W, C), as a scanline OpenEXR (`compression`: the recipe's exr_compression),
+    one named channel per component (exr_channels)."""
     full = any(key in name for key in FULL_PRECISION_AOVS)
-    pixels = np.ascontiguousarray(image, dtype=np.float32 if full else np.float16)
-    channel = "Y" if pixels.ndim == 2 else {3: "RGB", 4: "RGBA"}.get(pixels.shape[2])
-    if channel is None:
+    pixels = np.asarray(image, dtype=np.float32 if full else np.float16)
+    if pixels.ndim not in (2, 3):
         raise ValueError(f"AOV '{name}' has shape {pixels.shape}; expected (H, W), (H, W, 3) or (H, W, 4)")
+    planes = pixels[..., None] if pixels.ndim == 2 else pixels
+    letters = exr_channels(name, planes.shape[2])
+    channels = {c: np.ascontiguousarray(planes[..., k]) for k, c in enumerate(letters)}
     header = {"compression": EXR_COMPRESSION[compression], "type": OpenEXR.scanlineimage}
     buf = io.BytesIO()
-    OpenEXR.File(header, {channel: pixels}).write(buf)
+    OpenEXR.File(header, channels).write(buf)
     return buf.getvalue()
 
 
 def decode_exr(data: bytes) -> np.ndarray:
-    channels = OpenEXR.File(io.BytesIO(data)).channels()
-    (only,) = channels.values()
-    return np.asarray(only.pixels, dtype=np.float32)
+    """float32 (H, W) for one channel, else (H, W, C) in X,Y,Z / R,G,B,A order."""
+    channels = OpenEXR.File(io.BytesIO(data), separate_channels=True).channels()
+    if len(channels) == 1:
+        (only,) = channels.values()
+        return np.asarray(only.pixels, dtype=np.float32)
+    order = "XYZ" if set(channels) == set("XYZ") else "RGBA"
+    names = [c for c in order if c in channels]
+    if len(names) != len(channels):
+        raise ValueError(f"EXR channels {sorted(channels)} are not X,Y,Z or R,G,B[,A]")
+    return np.stack([np.asarray(channels[c].pixels, dtype=np.float32) for c in names], axis=-1)
+
+
+def encode_npy(array: np.ndarray) -> bytes:
+    """One array as a .npy file (np.load reads it); no pickles."""
+    buf = io.BytesIO()
+    a = np.asarray(array)  # not ascontiguousarray: it turns a 0-d array (a model name) into 1-d
+    np.lib.format.write_array(buf, a if a.flags.c_contiguous else a.copy(order="C"), allow_pickle=False)
+    return buf.getvalue()
+
+
+def decode_npy(data: bytes) -> np.ndarray:
+    return np.load(io.BytesIO(data), allow_pickle=False)
 
 
 def encode_npz(arrays: dict[str, np.ndarray]) -> bytes:
@@ -89,11 +127,9 @@ def encode_npz(arrays: dict[str, np.ndarray]) -> bytes:
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as z:
         for key in sorted(arrays):
-            member = io.BytesIO()
-            np.lib.format.write_array(member, np.ascontiguousarray(arrays[key]), allow_pickle=False)
             info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
             info.external_attr = 0o644 << 16
-            z.writestr(info, member.getvalue())
+            z.writestr(info, encode_npy(arrays[key]))
     return buf.getvalue()
 
 

@@ -16,6 +16,8 @@ Two passes per view, each one `mi.render` call:
   anti-aliased coverage. `baked_sky` (the default, sky_exposure.py): the key and point lights with one
   shadow ray each plus the sky's light from a per-vertex exposure ray traced when the subject's scene is
   built, so the sky adds no noise; `direct` / `path`: Mitsuba's own Monte Carlo integrators.
+ICON's inputs add: the body's AOV pass (body_aovs), the scan's and/or body's AOV pass again from the opposite
+camera (back_normals / body_back), and one ray query per body vertex (body_visibility, visibility.py).
 """
 
 from __future__ import annotations
@@ -31,7 +33,8 @@ from datagen.render.lighting import ENV_HEIGHT, environment_map, key_to_world
 from datagen.render.result import ViewRender, encode_rgb, geometry_aovs, repair_nonfinite
 from datagen.render.sky_exposure import bake_sky_exposure, baked_sky_integrator
 from datagen.render.variation import AlbedoChange, Lighting
-from datagen.render.views import ViewSpec, subject_radius
+from datagen.render.views import ViewSpec, opposite_camera, subject_radius
+from datagen.render.visibility import mitsuba_visibility
 from datagen.subjects.record import Subject
 
 # Mitsuba's camera looks along +z with +x to the image's left; ours (OpenGL) looks along -z with x right.
@@ -141,7 +144,8 @@ class MitsubaRenderer:
         self.texture_key = next(k for k in self.params.keys() if k.startswith("scan.") and k.endswith("reflectance.data"))
         self._prepare_albedo_kernel(app, recipe.variation.recolor_garments)
         self.body_scene = None
-        if self.settings.body_aovs and len(subject.body.vertices):
+        self.body_vertices = np.asarray(subject.body.vertices, dtype=np.float64)
+        if (self.settings.body_aovs or self.settings.body_visibility) and len(subject.body.vertices):
             body_normals = smooth_normals(subject.body.vertices, subject.body.faces)
             self.body_scene = mi.load_dict(
                 {"type": "scene", "body": _mesh("body", subject.body.vertices, subject.body.faces, body_normals)}
@@ -266,7 +270,13 @@ class MitsubaRenderer:
             alpha = np.clip(repair_nonfinite(rgba[..., 3], stats, "alpha"), 0.0, 1.0).astype(np.float32)
         else:
             rgb_linear, alpha = available["albedo"], mask.astype(np.float32)
-        body = self._render_body(camera, stats) if self.body_scene is not None else None
+        body = self._render_body(camera, stats) if self.body_scene is not None and self.settings.body_aovs else None
+        arrays = {}
+        if self.body_scene is not None and self.settings.body_visibility:
+            arrays["body_visibility"] = mitsuba_visibility(self.body_scene, camera, self.body_vertices)
+        aovs = {k: available[k] for k in self.settings.aovs}
+        if self.settings.back_normals or (body is not None and self.settings.body_back):
+            self._render_back(camera, aovs, body, stats)
         return ViewRender(
             index=spec.index,
             variant=spec.variant,
@@ -276,20 +286,35 @@ class MitsubaRenderer:
             rgb=encode_rgb(rgb_linear),
             alpha=alpha,
             mask=mask,
-            aovs={k: available[k] for k in self.settings.aovs},
+            aovs=aovs,
             variation=spec.variation.to_dict(),
             body=body,
+            arrays=arrays,
             backend=f"mitsuba:{self.variant}",
             stats=stats,
             seconds=time.perf_counter() - start,
         )
 
     def _render_body(self, camera: Camera, stats: dict) -> dict[str, np.ndarray]:
-        aov = np.array(self.mi.render(self.body_scene, sensor=self.aov_sensor, integrator=self.aov_integrator, spp=1, seed=0))
-        body_stats: dict = {}
-        mask, depth, normal, _ = geometry_aovs(camera, aov[..., 0] > 0.0, aov[..., 1:4], aov[..., 4:7], body_stats)
-        stats.update({f"body_{k}": v for k, v in body_stats.items()})
+        mask, depth, normal = self._geometry(self.body_scene, camera, stats, "body_")
         return {"mask": mask, "depth": depth, "normal": normal}
+
+    def _geometry(self, scene, camera: Camera, stats: dict, prefix: str):
+        """(mask, depth, camera-space normal) of `scene` from `camera` (the AOV sensor must show `camera`)."""
+        aov = np.array(self.mi.render(scene, sensor=self.aov_sensor, integrator=self.aov_integrator, spp=1, seed=0))
+        own: dict = {}
+        mask, depth, normal, _ = geometry_aovs(camera, aov[..., 0] > 0.0, aov[..., 1:4], aov[..., 4:7], own)
+        stats.update({f"{prefix}{k}": v for k, v in own.items()})
+        return mask, depth, normal
+
+    def _render_back(self, camera: Camera, aovs: dict, body: dict | None, stats: dict) -> None:
+        """ICON's back normals: the opposite camera's normal AOV of the scan and/or the body, as it renders them."""
+        back = opposite_camera(camera)
+        self._set_camera(back)
+        if self.settings.back_normals:
+            aovs["normal_back"] = self._geometry(self.scene, back, stats, "back_")[2]
+        if body is not None and self.settings.body_back:
+            body["normal_back"] = self._geometry(self.body_scene, back, stats, "body_back_")[2]
 
     def close(self) -> None:
         """Drop this subject's scene so Dr.Jit can reuse its memory for the next one."""

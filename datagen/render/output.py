@@ -5,9 +5,11 @@ Per view `view_NNNN` (`view_NNNN_vK` for further albedo variants):
   view_NNNN.mask.png       8-bit anti-aliased coverage of the RGB samples: the same encoding and meaning as a
                            shard's `mask.png` (datagen.core.encode.encode_mask)
   view_NNNN.aov_mask.png   0/255: the pixel centre sees the subject, i.e. where the AOVs are defined
-  view_NNNN.{aov}.exr      each AOV the recipe lists (albedo RGB, normal XYZ as RGB, depth Y, position RGB);
+  view_NNNN.{aov}.exr      each AOV the recipe lists (channels: albedo R,G,B; normal, position X,Y,Z; depth Z);
                            depth/position float32, albedo/normal half (datagen.core.encode)
-  view_NNNN.body_{mask.png,depth.exr,normal.exr}   with body_aovs
+  view_NNNN.body_{mask.png,depth.exr,normal.exr}   with body_aovs (+ body_normal_back.exr with body_back)
+  view_NNNN.normal_back.exr  with back_normals: the scan's normals as the opposite camera renders them
+  view_NNNN.{name}.npy     per-view arrays, e.g. body_visibility (uint8 per body vertex) with body_visibility
   view_NNNN.json           camera, variation values, conventions, file names: written LAST, so a view whose
                            JSON exists is complete (a crash leaves at most temporaries, never a torn file).
 Per subject, beside the views:
@@ -25,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from datagen.core.atomic import atomic_write_bytes
-from datagen.core.encode import encode_exr, encode_json, encode_mask, encode_png
+from datagen.core.encode import encode_exr, encode_json, encode_mask, encode_npy, encode_png
 from datagen.core.errors import OutputError
 from datagen.render.result import ViewRender
 
@@ -45,6 +47,12 @@ def view_files(view: ViewRender, exr_compression: str = "zip") -> dict[str, byte
         files[f"{view.name}.body_mask.png"] = encode_png(np.where(view.body["mask"], 255, 0).astype(np.uint8))
         files[f"{view.name}.body_depth.exr"] = encode_exr("body_depth", view.body["depth"], exr_compression)
         files[f"{view.name}.body_normal.exr"] = encode_exr("body_normal", view.body["normal"], exr_compression)
+        if "normal_back" in view.body:
+            files[f"{view.name}.body_normal_back.exr"] = encode_exr(
+                "body_normal_back", view.body["normal_back"], exr_compression
+            )
+    for name, array in sorted(view.arrays.items()):
+        files[f"{view.name}.{name}.npy"] = encode_npy(array)
     meta = view.metadata()
     meta["files"] = sorted(files)
     files[f"{view.name}.json"] = encode_json(meta)

@@ -7,7 +7,9 @@ Passes per view, all flat/unlit (RenderFlags.FLAT) with back faces kept (Mitsuba
   normal: world-space vertex normals encoded as vertex colours (n + 1) / 2, 8 bits per channel
           (at most ~0.45 degrees of quantisation), decoded and rotated into camera space;
   regions (only when garments are re-coloured): the label map through a nearest-texel sampler;
-  body (only with body_aovs): the body fit's normal pass.
+  body (only with body_aovs): the body fit's normal pass;
+  back normals (back_normals / body_back): the normal passes again from views.opposite_camera.
+body_visibility is Mitsuba's (ray queries): asking pyrender for it is a ConfigError.
 The shaded RGB is computed from those passes with the view's lighting (lighting.irradiance: sky SH + key +
 point lights, no shadows) times the varied albedo; alpha equals the mask (no multisampling is read back).
 
@@ -31,12 +33,13 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 from datagen.core.camera import Camera  # noqa: E402
-from datagen.core.errors import DatagenError  # noqa: E402
+from datagen.core.errors import ConfigError, DatagenError  # noqa: E402
 from datagen.render.appearance import smooth_normals  # noqa: E402
 from datagen.render.colour import DEFAULT_GREY_SRGB, srgb_to_linear, to_uint8  # noqa: E402
 from datagen.render.lighting import irradiance  # noqa: E402
 from datagen.render.result import ViewRender, encode_rgb  # noqa: E402
-from datagen.render.views import ViewSpec, subject_radius  # noqa: E402
+from datagen.render.settings import VISIBILITY_NEEDS_MITSUBA  # noqa: E402
+from datagen.render.views import ViewSpec, opposite_camera, subject_radius  # noqa: E402
 from datagen.subjects.record import Subject  # noqa: E402
 
 
@@ -68,6 +71,8 @@ class PyrenderRenderer:
     name = "pyrender"
 
     def __init__(self, subject: Subject, recipe):
+        if recipe.render.body_visibility:
+            raise ConfigError(f"[render] body_visibility {VISIBILITY_NEEDS_MITSUBA}")
         pr = load_pyrender()
         self.pr = pr
         self.settings = recipe.render
@@ -151,6 +156,13 @@ class PyrenderRenderer:
             depth = orthographic_depth(depth, *self._clip(camera))
         return colour[..., :3], np.asarray(depth, np.float64)
 
+    def _normal_pass(self, mesh, camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(mask, depth, camera-space unit normals (H, W, 3)) of a normal-encoded mesh from `camera`."""
+        colour, depth = self._pass(mesh, camera)
+        mask = depth > 0.0
+        n = _unit(camera.normals_to_camera(_decode_normals(colour.reshape(-1, 3)[mask.reshape(-1)])))
+        return mask, depth, _scatter(n, mask.reshape(-1), (camera.height, camera.width, 3))
+
     def render(self, spec: ViewSpec, shaded: bool = True) -> ViewRender:
         """One view. `shaded=False` skips the lighting (AOVs only): rgb is then the unlit albedo."""
         start = time.perf_counter()
@@ -182,11 +194,17 @@ class PyrenderRenderer:
         }
         body = None
         if self.body_mesh is not None:
-            b_bytes, b_depth = self._pass(self.body_mesh, camera)
-            b_mask = b_depth > 0.0
-            bn = _unit(camera.normals_to_camera(_decode_normals(b_bytes.reshape(-1, 3)[b_mask.reshape(-1)])))
-            body = {"mask": b_mask, "depth": b_depth.astype(np.float32) * b_mask,
-                    "normal": _scatter(bn, b_mask.reshape(-1), (h, w, 3))}
+            b_mask, b_depth, b_normal = self._normal_pass(self.body_mesh, camera)
+            body = {"mask": b_mask, "depth": b_depth.astype(np.float32) * b_mask, "normal": b_normal}
+        aovs = {k: aovs_all[k] for k in self.settings.aovs}
+        if self.settings.back_normals or (body is not None and self.settings.body_back):
+            # ICON's back normals: the opposite camera's normal pass, as that camera renders it.
+            back = opposite_camera(camera)
+            self._set_camera(back)
+            if self.settings.back_normals:
+                aovs["normal_back"] = self._normal_pass(self.normal_mesh, back)[2]
+            if body is not None and self.settings.body_back:
+                body["normal_back"] = self._normal_pass(self.body_mesh, back)[2]
         return ViewRender(
             index=spec.index,
             variant=spec.variant,
@@ -196,7 +214,7 @@ class PyrenderRenderer:
             rgb=encode_rgb(_scatter(lit, flat, (h, w, 3))),
             alpha=mask.astype(np.float32),
             mask=mask,
-            aovs={k: aovs_all[k] for k in self.settings.aovs},
+            aovs=aovs,
             variation=spec.variation.to_dict(),
             body=body,
             backend="pyrender:" + os.environ.get("PYOPENGL_PLATFORM", ""),

@@ -12,8 +12,12 @@ Conventions of the arrays (both back ends; docs/conventions.md has the frame and
   "normal" (H, W, 3) unit shading normal (interpolated vertex normals) in CAMERA space: OpenGL axes,
       x right, y up, +z toward the camera; as the mesh has it (not flipped toward the viewer);
   "depth" (H, W) -z_cam in metres: the camera-axis distance from the eye plane (never the ray length);
-  "position" (H, W, 3) the canonical-frame point seen at the pixel centre, metres.
-- body: None, or {"mask" (H, W) bool, "depth" (H, W), "normal" (H, W, 3)} of the body fit, same conventions.
+  "position" (H, W, 3) the canonical-frame point seen at the pixel centre, metres;
+  "normal_back" (with back_normals) (H, W, 3) the scan's "normal" as the OPPOSITE camera renders it
+      (views.opposite_camera: yaw + 180, pitch negated): in that camera's space and pixel grid, not mirrored.
+- body: None, or {"mask" (H, W) bool, "depth" (H, W), "normal" (H, W, 3)} of the body fit, same conventions,
+  plus "normal_back" (with body_back) from the opposite camera, as "normal_back" above.
+- arrays: per-view arrays, e.g. "body_visibility" uint8 (Nb,) 1 = body vertex visible (visibility.py).
 - variation: the exact values used (JSON-serialisable), see variation.ViewVariation.to_dict().
 """
 
@@ -25,6 +29,8 @@ import numpy as np
 
 from datagen.core.camera import Camera
 from datagen.render.colour import linear_to_srgb8
+from datagen.render.views import opposite_camera
+from datagen.render.visibility import VISIBILITY_METHOD
 
 
 @dataclass
@@ -40,6 +46,7 @@ class ViewRender:
     aovs: dict[str, np.ndarray]
     variation: dict
     body: dict[str, np.ndarray] | None = None
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)  # per-view arrays (shards: view_NNNN.{name}.npy)
     backend: str = ""
     stats: dict = field(default_factory=dict)  # deterministic facts, e.g. non-finite pixels repaired (0 expected)
     seconds: float = 0.0  # render time; kept out of metadata() so output files stay byte-identical
@@ -50,7 +57,7 @@ class ViewRender:
         return f"view_{self.index:04d}" + (f"_v{self.variant}" if self.variant else "")
 
     def metadata(self) -> dict:
-        return {
+        meta = {
             "index": self.index,
             "variant": self.variant,
             "yaw_deg": self.yaw_deg,
@@ -70,6 +77,18 @@ class ViewRender:
                 "position": "canonical-frame point in metres; 0 on background",
             },
         }
+        # Only where present, so views without ICON's inputs keep their bytes.
+        back = "normal_back" in self.aovs or "normal_back" in (self.body or {})
+        if back:
+            meta["conventions"]["normal_back"] = (
+                "camera-space normals as the opposite camera (yaw + 180, pitch negated) renders them; not mirrored"
+            )
+            meta["back_camera"] = opposite_camera(self.camera).to_dict()
+        if "body_visibility" in self.arrays:
+            meta["conventions"]["body_visibility"] = VISIBILITY_METHOD
+        if self.arrays:
+            meta["arrays"] = sorted(self.arrays)
+        return meta
 
 
 def repair_nonfinite(array: np.ndarray, stats: dict, name: str) -> np.ndarray:

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 KNOWN_AOVS = ("albedo", "normal", "depth", "position")
+VISIBILITY_NEEDS_MITSUBA = "needs backend = 'mitsuba' (the visibility rays are Mitsuba's; pyrender has none)"
 
 
 @dataclass(frozen=True)
@@ -25,6 +26,11 @@ class RenderSettings:
     spp: int = 4  # samples per pixel for the shaded RGB (the AOVs take one sample at each pixel centre)
     aovs: tuple[str, ...] = ("albedo", "normal", "depth")  # float AOVs written as OpenEXR
     body_aovs: bool = False  # also render the body fit's normal/depth/mask from the same cameras
+    # ICON's inputs (docs/shards.md). Back views come from the camera opposite each view (yaw + 180,
+    # pitch negated), stored as that camera renders them (ICON's normal_B): not mirrored.
+    back_normals: bool = False  # AOV "normal_back": the scan's camera-space normals from the opposite camera
+    body_back: bool = False  # body AOV "normal_back" (shards: body_normal_back); needs body_aovs
+    body_visibility: bool = False  # per-view array body_visibility: uint8 (Nb,), 1 = body vertex visible
     backend: str = "mitsuba"  # or "pyrender"
     # Mitsuba: "baked_sky" (exact key/point lights + the sky's shadowed light ray traced once per subject,
     # sky_exposure.py: no sky noise at any spp), "direct" (one bounce, Monte Carlo sky) or "path"
@@ -63,6 +69,10 @@ class RenderSettings:
             return "aovs", "lists an AOV twice"
         if self.backend not in ("mitsuba", "pyrender"):
             return "backend", "must be 'mitsuba' or 'pyrender'"
+        if self.body_back and not self.body_aovs:
+            return "body_back", "needs body_aovs = true (the back body normals sit beside the front ones)"
+        if self.body_visibility and self.backend != "mitsuba":
+            return "body_visibility", VISIBILITY_NEEDS_MITSUBA
         if self.integrator not in ("baked_sky", "direct", "path"):
             return "integrator", "must be 'baked_sky', 'direct' or 'path'"
         if self.pixel_filter not in ("box", "gaussian"):

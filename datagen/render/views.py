@@ -7,7 +7,7 @@ view's values do not depend on which other views are rendered (`--views` picks a
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -109,3 +109,9 @@ def select_views(specs: list[ViewSpec], indices) -> list[ViewSpec]:
         raise InputError(f"view index {bad[0]} is outside this recipe's {count} views (0..{count - 1})")
     keep = set(wanted)
     return [s for s in specs if s.index in keep]
+
+
+def opposite_camera(camera: Camera) -> Camera:
+    """The camera looking back along the same line of sight: yaw + 180 and the pitch negated (its eye is the
+    view's eye mirrored through the target), as ICON's normal_B is rendered."""
+    return replace(camera, yaw_deg=float((camera.yaw_deg + 180.0) % 360.0), pitch_deg=-camera.pitch_deg)

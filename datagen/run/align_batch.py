@@ -77,7 +77,7 @@ def align_dataset(
                        events=events, given=executor) as pool:
         statuses = run_batch(tasks, align_task, _previous, pool, progress)
     summary = {
-        "dataset": str(Path(dataset).resolve()),
+        "dataset": Path(dataset).resolve().name,  # the folder's name: outputs never record a machine's paths
         "settings": _jsonable(asdict(settings)),
         "subjects": [summary_entry(s) for s in statuses],
     }
@@ -107,7 +107,7 @@ def _align(canonical, task: SubjectTask) -> dict:
     rigid_only = settings.pose and result.model_to_frame is None
     to_source = canonical_to_source(canonical)
     folder.mkdir(parents=True, exist_ok=True)
-    record = {"id": task.subject_id, "source": task.path, **result.to_dict()}
+    record = {"id": task.subject_id, "source": _relative_source(task), **result.to_dict()}
     # The similarity in the subject's source coordinates: aligned = similarity_source @ original (pose off).
     record["similarity_source"] = (to_source @ result.similarity @ canonical.source_to_frame).tolist()
     if result.accepted:
@@ -179,6 +179,12 @@ def _previous(task: SubjectTask) -> SubjectStatus | None:
         return None
     return SubjectStatus(task.subject_id, "skipped",
                          details={"result": previous, "message": f"done earlier ({previous})"})
+
+
+def _relative_source(task: SubjectTask) -> str:
+    """The subject's path relative to its dataset folder (absolute paths stay out of outputs)."""
+    path, root = Path(task.path), Path(task.dataset_root)
+    return path.relative_to(root).as_posix() if path.is_relative_to(root) else path.name
 
 
 def _write_mesh(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:

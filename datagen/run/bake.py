@@ -173,6 +173,7 @@ def _kept_shard_problem(out: Path, subject_id: str, recipe: Recipe) -> str | Non
         return "its index is not valid JSON"
     if not isinstance(index, dict):
         return "its index is not a JSON object"
+    layout.check_shard_format(index.get("format"), index_file)  # an older format's folder is not resumed
     if index.get("recipe_digest") != recipe.digest():
         raise ConfigError(
             f"was baked with another recipe (digest {str(index.get('recipe_digest'))[:12]}, this one "

@@ -26,6 +26,7 @@ from datagen.render.settings import RenderSettings, VariationSettings
 from datagen.run.settings import BakeSettings
 from datagen.sample.perturb_settings import PerturbSettings
 from datagen.sample.settings import SampleSettings
+from datagen.shards.settings import ShardSettings
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,7 @@ class Recipe:
         default_factory=PerturbSettings
     )  # noisy body-fit copies (off by default)
     bake: BakeSettings = field(default_factory=BakeSettings)  # how the bake runs (retries, recycling)
+    shards: ShardSettings = field(default_factory=ShardSettings)  # optional subject members (scan, texture)
 
     BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {"seed": (0, 2**32 - 1)}
     MAX_PIXELS = 2**31  # rendered pixels per subject (views x albedo variants x width x height)

@@ -1,5 +1,5 @@
-"""The one-subject bake: prepare (load -> canonical -> validate) -> sample (+ perturbed fits) -> render -> write
-shard -> status. Preparation, the status record and the exception policy are the batch commands' shared loop
+"""The one-subject bake: prepare (load -> canonical -> validate) -> sample (+ perturbed fits) -> write the
+subject part (body record, scan, samples, subject.json) -> render the views into the shard -> status. Preparation, the status record and the exception policy are the batch commands' shared loop
 (datagen.run.subject_loop); this module is the bake's own work.
 
 `bake_subject` is a plain module-level function of a picklable task, so any executor (local pool,
@@ -13,6 +13,7 @@ import numpy as np
 from datagen.run.subject_loop import SubjectStatus, SubjectTask, run_subject
 from datagen.sample.subject_samples import sample_subject
 from datagen.shards.writer import ShardView, ShardWriter
+from datagen.subjects.normals import vertex_normals
 from datagen.subjects.record import Subject
 
 __all__ = ["PORTABLE_PROVENANCE", "SubjectStatus", "SubjectTask", "bake_subject", "shard_view"]
@@ -40,19 +41,21 @@ def bake_subject(task: SubjectTask) -> SubjectStatus:
 def _bake(subject: Subject, task: SubjectTask) -> dict:
     # Imported here: the spawned workers pay for the renderer, the parent process need not.
     from datagen.render.pipeline import render_subject
+    from datagen.render.views import plan_views
 
     recipe = task.settings
     samples = sample_subject(subject, recipe.sample, recipe.seed, recipe.perturb)
+    specs = plan_views(subject, recipe)  # the views are known before any is rendered: subject.json goes first
     render = recipe.render
     options = (render.image_format, render.jpeg_quality, render.exr_compression)
     with ShardWriter(task.out_dir, task.subject_id, *options) as writer:
-        writer.add_body(subject.body.vertices, subject.body.faces)
+        add_body_record(writer, subject)
+        if recipe.shards.scan:
+            add_scan(writer, subject, texture=recipe.shards.scan_texture)
         for copy in samples.perturbed:
             writer.add_perturbed_body(copy.vertices)
         for k, arrays in enumerate(samples.sets):
             writer.add_sample_set(arrays, [copy.sets[k] for copy in samples.perturbed])
-        for view in render_subject(subject, recipe):
-            writer.add_view(shard_view(view))
         meta = {
             "samples": samples.info,
             "body_model": subject.body.model,
@@ -61,8 +64,36 @@ def _bake(subject: Subject, task: SubjectTask) -> dict:
         }
         if samples.perturbed:
             meta["perturbed_fits"] = samples.perturbed_info
-        index = writer.finish(meta, recipe.digest())
+        writer.write_subject(meta, recipe.digest(), [s.yaw_deg for s in specs], [s.pitch_deg for s in specs])
+        for view in render_subject(subject, recipe, views=specs):
+            writer.add_view(shard_view(view))
+        index = writer.finish()
     return {"views": index["records"], "bytes": index["bytes"]}
+
+
+def add_body_record(writer: ShardWriter, subject: Subject) -> None:
+    """The body fit in the canonical frame with what re-posing it needs (gender: where the loader knew it)."""
+    body = subject.body
+    writer.add_body(
+        body.vertices,
+        body.faces,
+        model=body.model,
+        gender=str(subject.provenance.get("gender", "")),
+        joints=body.joints,
+        pelvis_index=body.pelvis_index,
+        source_to_canonical=subject.source_to_frame,
+        params=body.params,
+    )
+
+
+def add_scan(writer: ShardWriter, subject: Subject, texture: bool) -> None:
+    """The scan as rendered, with the normals the sampler labels G_s with; UVs (and the texture) if textured."""
+    scan = subject.scan
+    normals, _ = vertex_normals(scan.vertices, scan.faces, scan.vertex_normals)
+    textured = scan.uv is not None and scan.texture is not None
+    writer.add_scan(scan.vertices, scan.faces, normals, scan.uv if textured else None)
+    if texture and textured:
+        writer.add_texture(np.asarray(scan.texture)[..., :3])
 
 
 def shard_view(view) -> ShardView:
@@ -81,4 +112,5 @@ def shard_view(view) -> ShardView:
         aovs=aovs,
         render_index=int(view.index),
         variant=int(getattr(view, "variant", 0)),
+        arrays={name: np.asarray(a) for name, a in (getattr(view, "arrays", None) or {}).items()},
     )

@@ -1,4 +1,5 @@
-"""All sample sets of one subject: G_s and G_o with labels and body features, as shard-ready arrays.
+"""All sample sets of one subject: G_s and G_o with labels and body features (and colour at G_s where the scan
+has appearance), as shard-ready arrays.
 
 Every query runs once per subject over the points of all sample sets together, because building the
 winding-number tree of a ~300k-face scan costs more than the queries themselves. With `[perturb]` on, each
@@ -13,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from datagen.sample.body_features import BODY_NORMAL_METHOD, BODY_SDF_METHOD, body_features
+from datagen.sample.colour import SURFACE_COLOR_METHOD, surface_colors
 from datagen.sample.labels import LABEL_METHOD, inside_labels
 from datagen.sample.perturb import perturb_fit
 from datagen.sample.perturb_settings import PerturbSettings
@@ -34,6 +36,8 @@ SAMPLE_KEYS = (
     "occupancy_body_normals",
     "occupancy_body_closest_points",
 )
+# Stored beside SAMPLE_KEYS only where the scan has appearance (texture or vertex colours): uint8 sRGB at G_s.
+SURFACE_COLORS_KEY = "surface_colors"
 # The keys that depend on the body fit: what a perturbed copy replaces.
 BODY_FEATURE_KEYS = tuple(key for key in SAMPLE_KEYS if "_body_" in key)
 
@@ -107,7 +111,11 @@ def sample_subject(
             "occupancy_labels": labels[k * n_o : (k + 1) * n_o].astype(np.uint8),
             **exact[k],
         }
-        sets.append({key: arrays[key] for key in SAMPLE_KEYS})
+        ordered = {key: arrays[key] for key in SAMPLE_KEYS}
+        colors = surface_colors(subject.scan, surface[k].face_index, surface[k].barycentric)
+        if colors is not None:
+            ordered[SURFACE_COLORS_KEY] = colors
+        sets.append(ordered)
     info = {
         "frame": "canonical (y up, metres, faces +z)",
         "body_height_m": height,
@@ -119,6 +127,7 @@ def sample_subject(
         "occupancy_labels": LABEL_METHOD,
         "body_sdf": BODY_SDF_METHOD,
         "body_normals": BODY_NORMAL_METHOD,
+        **({SURFACE_COLORS_KEY: SURFACE_COLOR_METHOD} if SURFACE_COLORS_KEY in sets[0] else {}),
         "rng": "numpy default_rng([recipe seed, datagen.core.seeding.subject_seed(id), sample set k])",
     }
     if perturb is None or not perturb.enabled:

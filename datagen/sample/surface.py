@@ -23,6 +23,7 @@ class SurfaceSamples:
     points: np.ndarray  # (N, 3) float64
     normals: np.ndarray  # (N, 3) float64, unit
     face_index: np.ndarray  # (N,) int64, the face each point lies on
+    barycentric: np.ndarray  # (N, 3) float64, the point's weights of that face's corners
 
 
 def face_areas_and_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -62,7 +63,7 @@ class SurfaceSampler:
         weak = length < 1e-6
         normals[weak] = self.face_normals[face[weak]]
         length[weak] = 1.0
-        return SurfaceSamples(points=points, normals=normals / length[:, None], face_index=face)
+        return SurfaceSamples(points=points, normals=normals / length[:, None], face_index=face, barycentric=bary)
 
 
 def sample_surface(

@@ -73,6 +73,7 @@ def build_manifest(
     ordered = [by_id[sid] for sid in sorted(by_id)]
     return {
         "format": layout.MANIFEST_FORMAT,
+        "shard_format": layout.SHARD_FORMAT,
         "dataset": dataset_name,
         "recipe": recipe.to_dict(),
         "recipe_digest": recipe.digest(),

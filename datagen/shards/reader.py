@@ -2,14 +2,16 @@
 
 Every read opens the file, reads one member at its indexed offset and closes it, so no file handle is
 shared across a fork (readers opened before a fork gave corrupted reads in workers, issue 4) and a view
-decodes without touching the other views. Verification is separate (`verify()`), not on every read.
+decodes without touching the other views. Every member read is checked against its SHA-256 in the index;
+`verify()` checks a whole folder (tars, indexes, counts) at once.
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +32,17 @@ class View:
     mask: np.ndarray  # (H, W) float32 in [0, 1], anti-aliased coverage
     variation: dict
     aovs: dict[str, np.ndarray]  # only when asked for: view(i, aovs=True)
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)  # the view's per-view arrays (.npy members)
+
+
+@dataclass(frozen=True)
+class Scan:
+    """The scan in the canonical frame as it was rendered and sampled."""
+
+    vertices: np.ndarray  # float64 (V, 3)
+    faces: np.ndarray  # int64 (F, 3)
+    normals: np.ndarray  # float64 (V, 3), the ground-truth normals of the samples
+    uv: np.ndarray | None  # float64 (V, 2), OBJ convention (origin bottom-left); None if untextured
 
 
 class SubjectRecord:
@@ -41,6 +54,7 @@ class SubjectRecord:
             self.index = encode.decode_json(self.index_file.read_bytes())
         except (OSError, ValueError) as e:
             raise InputError(f"cannot read the shard index ({e})", self.index_file) from None
+        layout.check_shard_format(self.index.get("format"), self.index_file)
         self.path = self.index_file.with_name(self.index["shard"])
         self.id: str = self.index["subject"]
         self._members = {m["name"]: m for m in self.index["members"]}
@@ -54,6 +68,10 @@ class SubjectRecord:
             data = f.read(m["size"])
         if len(data) != m["size"]:
             raise InputError(f"truncated shard: member {name} ends past the end of the file", self.path)
+        # Checked on every read (SHA-256 runs at ~0.4 GB/s): a flipped byte is one line naming shard and
+        # member, not a silent wrong value or a decoder's traceback.
+        if hashlib.sha256(data).hexdigest() != m["sha256"]:
+            raise InputError(f"corrupt shard: member {name} does not match its SHA-256 in the index; re-bake it", self.path)
         return data
 
     @functools.cached_property
@@ -86,7 +104,42 @@ class SubjectRecord:
 
     @property
     def body_faces(self) -> np.ndarray:
-        return self._body["faces"].astype(np.int32)  # stored as uint16 where the indices fit
+        return self._body["faces"].astype(np.int64)  # int64: torch indexes with it
+
+    def body_model(self) -> dict:
+        """What re-posing or re-fitting the body needs: model ('smplx'|'smpl'|'anny'|'mesh'), gender ('' if
+        unknown), joints (J, 3) canonical, pelvis_index (-1 if none), source_to_canonical (4, 4) and the
+        parameters as given (name -> float64 array)."""
+        b = self._body
+        return {
+            "model": str(b["model"]),
+            "gender": str(b["gender"]),
+            "joints": b["joints"].astype(np.float64),
+            "pelvis_index": int(b["pelvis_index"]),
+            "source_to_canonical": b["source_to_canonical"],
+            "params": {k[len("param_") :]: v for k, v in b.items() if k.startswith("param_")},
+        }
+
+    @property
+    def has_scan(self) -> bool:
+        return layout.scan_member(self.id) in self._members
+
+    def scan(self) -> Scan:
+        if not self.has_scan:
+            raise KeyError(f"{self.path}: no scan stored (bake with [shards] scan = true)")
+        a = encode.decode_npz(self.read_member(layout.scan_member(self.id)))
+        uv = a.get("uv")
+        return Scan(
+            vertices=a["vertices"].astype(np.float64),
+            faces=a["faces"].astype(np.int64),
+            normals=a["normals"].astype(np.float64),
+            uv=None if uv is None else uv.astype(np.float64),
+        )
+
+    def texture(self) -> np.ndarray | None:
+        """The scan's texture, uint8 (H, W, 3) sRGB, or None where the bake did not store it."""
+        name = layout.texture_member(self.id)
+        return encode.decode_image(self.read_member(name)) if name in self._members else None
 
     @property
     def num_perturbed_fits(self) -> int:
@@ -135,6 +188,10 @@ class SubjectRecord:
                 floats[name] = encode.decode_exr(
                     self.read_member(layout.view_member(self.id, i, f"{name}.exr"))
                 )
+        arrays = {
+            name: encode.decode_npy(self.read_member(layout.view_member(self.id, i, f"{name}.npy")))
+            for name in meta.get("arrays", [])
+        }
         return View(
             index=i,
             yaw_deg=float(meta["yaw_deg"]),
@@ -144,6 +201,7 @@ class SubjectRecord:
             mask=mask,
             variation=meta["variation"],
             aovs=floats,
+            arrays=arrays,
         )
 
     def _view_no(self, i: int) -> int:
@@ -170,6 +228,8 @@ class ShardDataset:
             self.manifest: dict = encode.decode_json(manifest_file.read_bytes())
         except ValueError as e:
             raise InputError(f"manifest is not valid JSON ({e})", manifest_file) from None
+        # Folders baked before the key existed hold format 1 shards.
+        layout.check_shard_format(self.manifest.get("shard_format", "datagen-shard/1"), manifest_file)
         self._shards = {s["subject"]: s for s in self.manifest["shards"]}
 
     @property

@@ -46,6 +46,8 @@ def verify_shards(root: str | Path) -> VerifyReport:
         manifest = encode.decode_json(manifest_file.read_bytes())
     except ValueError as e:
         raise InputError(f"manifest is not valid JSON ({e})", manifest_file) from None
+    # Folders baked before the key existed hold format 1 shards.
+    layout.check_shard_format(manifest.get("shard_format", "datagen-shard/1"), manifest_file)
     report = VerifyReport(root=root)
     listed = set()
     for entry in manifest.get("shards", []):
@@ -87,6 +89,8 @@ def _verify_shard(root: Path, entry: dict, report: VerifyReport) -> None:
         report.problems.append(f"{index_file}: SHA-256 does not match the manifest")
         return
     index = encode.decode_json(index_bytes)
+    if index.get("format") != layout.SHARD_FORMAT:
+        report.problems.append(f"{index_file}: format {index.get('format')!r}, the manifest says {layout.SHARD_FORMAT}")
     report.shards += 1
     size = shard.stat().st_size
     report.bytes += size

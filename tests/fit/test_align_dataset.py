@@ -41,6 +41,10 @@ def test_dataset_alignment_writes_beside_never_over_and_records_refusals(tmp_pat
     assert record["status"] == "aligned" and record["after"]["mean_iou"] > record["before"]["mean_iou"]
     summary = json.loads((dataset / "alignment.json").read_text())
     assert [s["id"] for s in summary["subjects"]] == ["s_broken", "s_off"]
+    # Outputs name the dataset folder and subjects relative to it, never a path on this machine.
+    assert summary["dataset"] == "data" and record["source"] == "s_off"
+    for text in ((dataset / "alignment.json").read_text(), (dataset / "s_off" / "alignment.json").read_text()):
+        assert str(tmp_path) not in text
 
     again = {s.subject_id: outcome(s) for s in align_dataset(dataset, dataset, tiny_settings())}
     assert again == {"s_broken": "failed", "s_off": "skipped"}  # resumable: done subjects are skipped

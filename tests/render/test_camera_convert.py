@@ -16,6 +16,7 @@ from datagen.subjects.meshio import read_mesh_geometry
 from datagen.subjects.prepare import prepare_subject
 from datagen.subjects.record import apply_transform
 from datagen.synth.generate import SynthOptions, synthesize_dataset
+from tests.pifu_reference import pifu_get_render_calib
 
 VIEWS = [(0.0, 0.0), (37.5, 0.0), (90.0, 10.0), (200.0, -15.0), (271.0, 25.0)]
 PROJECTIONS = ["orthographic", "perspective"]
@@ -113,22 +114,6 @@ def _make_rotate(rx, ry, rz):
     return Rz @ Ry @ Rx
 
 
-def _pifu_get_render_calib(param, load_size):
-    """lib/data/TrainDataset.py get_render's calib for one view, without augmentation (is_train False)."""
-    ortho_ratio, scale, center, R = param["ortho_ratio"], param["scale"], param["center"], param["R"]
-    translate = -np.matmul(R, center).reshape(3, 1)
-    extrinsic = np.concatenate([R, translate], axis=1)
-    extrinsic = np.concatenate([extrinsic, np.array([0, 0, 0, 1]).reshape(1, 4)], 0)
-    scale_intrinsic = np.identity(4)
-    scale_intrinsic[0, 0] = scale / ortho_ratio
-    scale_intrinsic[1, 1] = -scale / ortho_ratio
-    scale_intrinsic[2, 2] = scale / ortho_ratio
-    uv_intrinsic = np.identity(4)
-    uv_intrinsic[0, 0] = uv_intrinsic[1, 1] = uv_intrinsic[2, 2] = 1.0 / float(load_size // 2)
-    trans_intrinsic = np.identity(4)
-    return np.matmul(np.matmul(trans_intrinsic, np.matmul(uv_intrinsic, scale_intrinsic)), extrinsic)
-
-
 def _pifu_pixels(calib, points, size):
     """lib/geometry.py orthogonal(): calib[:3, :3] @ X + calib[:3, 3]; then x, y in [-1, 1] to pixels."""
     xyz = points @ calib[:3, :3].T + calib[:3, 3]
@@ -143,7 +128,7 @@ def test_pifu_calib_projects_like_camera(yaw, pitch, size, load_size):
     uv, depth = cam.project(pts)
     pifu = to_pifu_calib(cam, load_size=load_size)
     load = size if load_size is None else load_size
-    calib = _pifu_get_render_calib(pifu.param, load)  # what PIFu's loader builds from our PARAM
+    calib = pifu_get_render_calib(pifu.param, load)  # what PIFu's loader builds from our PARAM
     np.testing.assert_allclose(pifu.calib, calib, atol=1e-12)
     # The calib is resolution-free: images resized to load_size see the same points at scaled pixels.
     pixels, z = _pifu_pixels(calib, pts, load)
@@ -192,7 +177,7 @@ def test_pifu_calib_on_a_scan_in_its_file_units(mm_scan, up):
     cam = Camera(width=512, height=512, yaw_deg=123.0, half_height=framing_half_height(height))
     pifu = to_pifu_calib(cam, model_to_world=model_to_world)
     uv, _ = cam.project(canonical)
-    pixels, _ = _pifu_pixels(_pifu_get_render_calib(pifu.param, 512), model, 512)
+    pixels, _ = _pifu_pixels(pifu_get_render_calib(pifu.param, 512), model, 512)
     np.testing.assert_allclose(pixels, uv, atol=TOL_PX)
     assert 0 < pixels.min() and pixels.max() < 512
     # Units: the subject is 0.4 * 512 * 0.9 PIFu units tall at the default fill (PIFu's own data: 180).

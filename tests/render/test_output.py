@@ -17,8 +17,13 @@ from tests.render.fixtures import recipe, sphere_subject
 
 
 def read_exr(path):
-    (channel,) = OpenEXR.File(str(path)).channels().values()
-    return np.asarray(channel.pixels, dtype=np.float32)
+    """Plain OpenEXR, by the conventional channel names: Z (depth) or Y, X,Y,Z (vectors) or R,G,B (colours)."""
+    channels = OpenEXR.File(str(path), separate_channels=True).channels()
+    if len(channels) == 1:
+        (channel,) = channels.values()
+        return np.asarray(channel.pixels, dtype=np.float32)
+    order = "XYZ" if "X" in channels else "RGB"
+    return np.stack([np.asarray(channels[c].pixels, dtype=np.float32) for c in order], axis=-1)
 
 
 def test_files_decode_back_and_are_byte_identical(tmp_path):
@@ -57,8 +62,9 @@ def test_mask_png_is_the_same_file_as_a_shards(tmp_path):
     (tmp_path / "shards").mkdir()
     with ShardWriter(tmp_path / "shards", "s") as writer:
         writer.add_body(np.zeros((3, 3)), np.array([[0, 1, 2]]))
+        writer.write_subject({}, r.digest(), [view.yaw_deg], [view.pitch_deg])
         writer.add_view(shard_view(view))
-        writer.finish({}, r.digest())
+        writer.finish()
     shard_mask = SubjectRecord(layout.index_path(tmp_path / "shards", "s")).read_member("s/view_0000.mask.png")
     assert (tmp_path / "loose" / "view_0001.mask.png").read_bytes() == shard_mask
 

@@ -27,6 +27,8 @@ PRESETS = sorted(Path(__file__).resolve().parents[2].joinpath("render_configs").
         ("[render]\nexr_compression = 'lzw'\n", "render.exr_compression"),
         ("[render]\nintegrator = 'bidir'\n", "render.integrator"),
         ("[render]\nsky_samples = 0\n", "render.sky_samples"),
+        ("[render]\nbody_back = true\n", "render.body_back"),  # needs body_aovs
+        ("[render]\nbody_visibility = true\nbackend = 'pyrender'\n", "render.body_visibility"),
         ("[variation]\nbrightness = [1.2, 0.8]\n", "variation.brightness"),
         ("[variation]\nalbedo_variants = 0\n", "variation.albedo_variants"),
         ("[variation]\nhue_shift_deg = [-200.0, 0.0]\n", "variation.hue_shift_deg"),
@@ -109,5 +111,6 @@ def test_every_preset_renders_a_view(preset):
     recipe = replace(recipe, render=replace(recipe.render, width=48, height=48))
     (view,) = render_subject(sphere_subject(), recipe, views=[0])
     assert view.rgb.shape == (48, 48, 3) and view.rgb.dtype == np.uint8
-    assert view.mask.sum() > 0.3 * 48 * 48 and set(view.aovs) == set(recipe.render.aovs)
+    back = {"normal_back"} if recipe.render.back_normals else set()
+    assert view.mask.sum() > 0.3 * 48 * 48 and set(view.aovs) == set(recipe.render.aovs) | back
     assert view.rgb[view.mask].mean() > 20  # lit, not black

@@ -11,7 +11,7 @@ import pytest
 
 from datagen.run.bake import bake
 from datagen.sample.body_features import body_features
-from datagen.sample.subject_samples import BODY_FEATURE_KEYS, SAMPLE_KEYS
+from datagen.sample.subject_samples import BODY_FEATURE_KEYS, SAMPLE_KEYS, SURFACE_COLORS_KEY
 from datagen.shards.reader import ShardDataset
 from datagen.shards.verify import verify_shards
 from tests.run.fixtures import write_dataset
@@ -78,7 +78,8 @@ def test_perturbed_fits_are_stored_beside_the_exact_one(perturbed_bake, referenc
         assert [n for n in want if got[n] != want[n]] == [f"{sid}/subject.json"]
         with tarfile.open(rec.path) as tar:  # webdataset: the subject's parts stay one consecutive key
             keys = [n.rsplit("/", 1)[0] + "/" + n.rsplit("/", 1)[1].split(".", 1)[0] for n in tar.getnames()]
-        assert keys[-(len(new) + 3) :] == [f"{sid}/subject"] * (len(new) + 3)
+        # subject.json, body, scan, samples_000 and the new members lead the tar (the subject part goes first).
+        assert keys[: len(new) + 4] == [f"{sid}/subject"] * (len(new) + 4) and keys[len(new) + 4] != f"{sid}/subject"
 
         fits = rec.meta["perturbed_fits"]
         assert rec.num_perturbed_fits == fits["count"] == len(fits["copies"]) == 2
@@ -95,7 +96,7 @@ def test_perturbed_fits_are_stored_beside_the_exact_one(perturbed_bake, referenc
             assert 1e-3 < shift.max() < 0.2  # 5 deg, 2 cm, 2% on a 1.7 m body: at most ~17 cm
             # Its body features are body_features of the stored copy at the stored points.
             s = rec.samples(0, fit=c)
-            assert sorted(s) == sorted(SAMPLE_KEYS)
+            assert sorted(s) == sorted((*SAMPLE_KEYS, SURFACE_COLORS_KEY))  # the fixture scans are textured
             exact_set = rec.samples(0)
             for key in set(SAMPLE_KEYS) - set(BODY_FEATURE_KEYS):
                 np.testing.assert_array_equal(s[key], exact_set[key])

@@ -23,3 +23,45 @@ def test_sphere_renders_with_camera_space_normals():
     assert covered <= (splat != 255).any(axis=2).mean() < 1.4 * covered  # 3x3 splats widen the rim
     sheet = comparison_sheet([[img, splat]])
     assert sheet.shape == (48 + 8, 2 * 48 + 12, 3)
+
+
+def test_preview_ground_truth_is_the_scan_without_speckle_holes(tiny_shards, tmp_path):
+    from dataclasses import replace
+
+    from PIL import Image
+    from scipy import ndimage
+
+    from datagen.api import ShardDataset
+    from sesdf.preview import ground_truth_image, preview_file
+    from sesdf.reconstruct import save_mesh
+
+    rec = ShardDataset(tiny_shards).subject("synth_0002")
+    assert rec.has_scan
+    view = rec.view(0)
+    panel = ground_truth_image(rec, view.camera)
+    covered = (panel != 255).any(axis=2)
+    holes = ndimage.binary_fill_holes(covered) & ~covered
+    assert holes.sum() <= 0.002 * covered.sum()  # a ray-cast surface: no gaps between samples
+    # The shard's own render of the scan has the same silhouette: its coverage (at spp 2 a rim pixel is
+    # 0 or 0.5 covered) adds up to the panel's area, and the panel stays inside it.
+    assert abs(covered.sum() - view.mask.sum()) < 0.03 * view.mask.sum()
+    assert (covered & (view.mask > 0)).sum() >= 0.99 * covered.sum()
+    # At the preview's default 256 px the G_s splat (the fallback for shards without the scan) is speckled;
+    # the scan is not.
+    big = replace(view.camera, width=256, height=256)
+    scan = (ground_truth_image(rec, big) != 255).any(axis=2)
+    sets = [rec.samples(k) for k in range(rec.num_sample_sets)]
+    pts = np.concatenate([s["surface_points"] for s in sets])
+    nrm = np.concatenate([s["surface_normals"] for s in sets])
+    splat = (points_normal_image(pts, nrm, big, 1) != 255).any(axis=2)
+
+    def speckle(m):  # background pixels a 3x3 closing fills, per covered pixel
+        return (ndimage.binary_closing(m, np.ones((3, 3)), border_value=0) & ~m).sum() / m.sum()
+
+    assert speckle(scan) < 0.02 < 0.05 < speckle(splat), (speckle(scan), speckle(splat))
+    v, f = sphere_mesh(0.3, 2)
+    mesh = tmp_path / "pred.obj"
+    save_mesh(mesh, v, f)
+    out = preview_file(mesh, tiny_shards, "synth_0002", tmp_path / "p.png", (0.0,), 64)
+    sheet = np.asarray(Image.open(out).convert("RGB"))
+    assert np.array_equal(sheet[4:68, 72:136], panel)  # the command's middle panel is the scan's

@@ -19,6 +19,21 @@ def content(subject_id: str, views: int = 3, size: int = 16, sets: int = 2) -> d
     return {
         "body_vertices": rng.random((30, 3)),
         "body_faces": rng.integers(0, 30, (20, 3)),
+        "body_record": {
+            "model": "smplx",
+            "gender": "female",
+            "joints": rng.random((55, 3)),
+            "pelvis_index": 0,
+            "source_to_canonical": np.diag([0.01, 0.01, 0.01, 1.0]),
+            "params": {"betas": rng.random(10), "body_pose": rng.random((21, 3)), "scale": np.array([1.1])},
+        },
+        "scan": {
+            "vertices": rng.random((40, 3)),
+            "faces": rng.integers(0, 40, (60, 3)),
+            "normals": rng.random((40, 3)),
+            "uv": rng.random((40, 2)),
+        },
+        "texture": rng.integers(0, 256, (8, 12, 3), dtype=np.uint8),
         "sets": [
             {
                 "surface_points": rng.random((50, 3)).astype(np.float32),
@@ -38,6 +53,7 @@ def content(subject_id: str, views: int = 3, size: int = 16, sets: int = 2) -> d
                     "depth": rng.random((size, size)).astype(np.float32) * 10,
                     "normal": rng.random((size, size, 3)),
                 },
+                arrays={"body_visibility": rng.integers(0, 2, 30, dtype=np.uint8)},
             )
             for i in range(views)
         ],
@@ -47,12 +63,17 @@ def content(subject_id: str, views: int = 3, size: int = 16, sets: int = 2) -> d
 def write_shard(folder: Path, subject_id: str, image_format: str = "png", **kw) -> tuple[dict, dict]:
     c = content(subject_id, **kw)
     with ShardWriter(folder, subject_id, image_format=image_format) as w:
-        w.add_body(c["body_vertices"], c["body_faces"])
+        w.add_body(c["body_vertices"], c["body_faces"], **c["body_record"])
+        w.add_scan(**c["scan"])
+        w.add_texture(c["texture"])
         for s in c["sets"]:
             w.add_sample_set(s)
-        for v in c["views"]:
+        views = c["views"]
+        yaws, pitches = [v.yaw_deg for v in views], [v.pitch_deg for v in views]
+        w.write_subject({"samples": {"body_height_m": 1.5}}, RECIPE.digest(), yaws, pitches)
+        for v in views:
             w.add_view(v)
-        index = w.finish({"samples": {"body_height_m": 1.5}}, RECIPE.digest())
+        index = w.finish()
     return c, index
 
 

@@ -23,7 +23,22 @@ def test_random_access_returns_exactly_what_was_written(tmp_path):
     assert rec.id == "b" and rec.num_views == 3 and rec.num_sample_sets == 2
     np.testing.assert_array_equal(rec.yaws_deg, [0.0, 120.0, 240.0])
     np.testing.assert_array_equal(rec.body_vertices, expected["body_vertices"].astype(np.float32))
-    assert rec.body_faces.dtype == np.int32 and rec.body_height == 1.5
+    assert rec.body_faces.dtype == np.int64 and rec.body_height == 1.5  # int64: torch indexes with it
+    np.testing.assert_array_equal(rec.body_faces, expected["body_faces"])
+    body, want = rec.body_model(), expected["body_record"]
+    assert (body["model"], body["gender"], body["pelvis_index"]) == ("smplx", "female", 0)
+    np.testing.assert_array_equal(body["joints"], want["joints"].astype(np.float32))
+    np.testing.assert_array_equal(body["source_to_canonical"], want["source_to_canonical"])
+    assert sorted(body["params"]) == ["betas", "body_pose", "scale"]
+    for name, value in want["params"].items():
+        assert body["params"][name].dtype == np.float64
+        np.testing.assert_array_equal(body["params"][name], value)
+    assert rec.has_scan
+    scan = rec.scan()
+    assert scan.faces.dtype == np.int64 and scan.vertices.dtype == np.float64
+    for key in ("vertices", "faces", "normals", "uv"):
+        np.testing.assert_array_equal(getattr(scan, key), expected["scan"][key].astype(np.float32))
+    np.testing.assert_array_equal(rec.texture(), expected["texture"])
     for k in range(2):
         for key, value in expected["sets"][k].items():
             np.testing.assert_array_equal(rec.samples(k)[key], value)
@@ -33,6 +48,9 @@ def test_random_access_returns_exactly_what_was_written(tmp_path):
     assert np.max(np.abs(view.mask - expected["views"][2].alpha)) <= 0.5 / 255 + 1e-6
     assert view.camera == expected["views"][2].camera and view.yaw_deg == 240.0
     assert view.variation == expected["views"][2].variation
+    (visibility,) = view.arrays.values()
+    assert visibility.dtype == np.uint8
+    np.testing.assert_array_equal(view.arrays["body_visibility"], expected["views"][2].arrays["body_visibility"])
     np.testing.assert_allclose(view.aovs["depth"], expected["views"][2].aovs["depth"])  # float32 kept
     np.testing.assert_allclose(view.aovs["normal"], expected["views"][2].aovs["normal"], atol=1e-3)  # half
     with pytest.raises(IndexError):
@@ -54,7 +72,11 @@ def test_iteration_by_shard_and_webdataset_member_names(tmp_path):
     # Members of one key are consecutive, so a streaming reader sees each view and the subject part once.
     keys = [n.rsplit("/", 1)[0] + "/" + n.rsplit("/", 1)[1].split(".", 1)[0] for n in names]
     runs = [k for i, k in enumerate(keys) if i == 0 or keys[i - 1] != k]
-    assert runs == ["s1/view_0000", "s1/view_0001", "s1/view_0002", "s1/subject"]
+    # The subject part comes first (subject.json leading it): a stream meets the subject before its views.
+    assert runs == ["s1/subject", "s1/view_0000", "s1/view_0001", "s1/view_0002"]
+    assert names[0] == "s1/subject.json"
+    assert {"s1/subject.body.npz", "s1/subject.scan.npz", "s1/subject.texture.png"} <= set(names)
+    assert "s1/view_0000.body_visibility.npy" in names
 
 
 def test_one_view_decodes_while_another_is_corrupt(tmp_path):

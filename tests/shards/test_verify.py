@@ -21,7 +21,7 @@ def test_a_clean_folder_verifies(tmp_path):
     write_folder(tmp_path, ["a", "b"])
     report = verify_shards(tmp_path)
     assert report.ok, report.problems
-    assert report.shards == 2 and report.records == 6 and report.members == 2 * (1 + 2 + 3 * 5 + 1)
+    assert report.shards == 2 and report.records == 6 and report.members == 2 * (1 + 3 + 2 + 3 * 6)  # subject.json, body+scan+texture, sets, views
 
 
 def test_a_flipped_byte_in_a_view_is_reported_with_file_and_member(tmp_path):

@@ -52,10 +52,11 @@ WRITE_FOREVER = textwrap.dedent(
     rng = np.random.default_rng(0)
     with ShardWriter(sys.argv[1], "s") as w:
         w.add_body(np.zeros((3, 3)), np.zeros((1, 3)))
+        w.write_subject({}, "x", [0.0] * 100000, [0.0] * 100000)
         for i in range(100000):
             w.add_view(ShardView(0.0, 0.0, Camera(64, 64), rng.integers(0, 256, (64, 64, 3), dtype=np.uint8),
                                  np.ones((64, 64))))
-        w.finish({}, "x")
+        w.finish()
     """
 )
 
@@ -114,9 +115,29 @@ def test_perturbed_fits_must_come_before_the_sample_sets_and_match_them(tmp_path
             w.add_perturbed_body(np.ones((3, 3)))
         index = w.finish({"perturbed_fits": {"count": 5, "copies": [{"scale": 1.0}]}}, "digest")
     names = [m["name"] for m in index["members"]]
-    assert names == ["p/subject.body.npz", "p/subject.body_perturbed_00.npz", "p/subject.samples_000.npz",
-                     "p/subject.samples_000_perturbed_00.npz", "p/subject.json"]  # fmt: skip
+    assert names == ["p/subject.json", "p/subject.body.npz", "p/subject.body_perturbed_00.npz",
+                     "p/subject.samples_000.npz", "p/subject.samples_000_perturbed_00.npz"]  # fmt: skip
     rec = SubjectRecord(tmp_path / "p.index.json")
     assert rec.num_perturbed_fits == 1  # the members written, whatever the caller's meta said
     np.testing.assert_array_equal(rec.body_vertices_of(0), np.ones((3, 3), np.float32))
     assert rec.samples(0, fit=0)["surface_body_sdf"].shape == (4,)
+
+
+def test_views_must_follow_the_declared_subject_part(tmp_path):
+    """subject.json (written first) declares the views; the writer refuses views it did not declare."""
+    from tests.shards.fixtures import content
+
+    views = content("v", views=2)["views"]
+    with ShardWriter(tmp_path, "v") as w:
+        w.add_body(np.zeros((3, 3)), np.array([[0, 1, 2]]))
+        with pytest.raises(ValueError, match="write_subject before the first view"):
+            w.add_view(views[0])
+        w.write_subject({}, "digest", [views[0].yaw_deg, 999.0], [0.0, 0.0])
+        with pytest.raises(ValueError, match="add the subject's parts before write_subject"):
+            w.add_scan(np.zeros((3, 3)), np.array([[0, 1, 2]]), np.zeros((3, 3)))
+        w.add_view(views[0])
+        with pytest.raises(ValueError, match="not at the yaw and pitch declared"):
+            w.add_view(views[1])
+        with pytest.raises(ValueError, match="1 views added, write_subject declared 2"):
+            w.finish()
+    assert list(tmp_path.iterdir()) == []

@@ -337,6 +337,8 @@ def synth_command(
     edge_length: Annotated[float, typer.Option(
         "--edge-length", help="Longest body-shell edge in metres (smaller: denser scan).")] = SynthOptions.edge_length,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Regenerate subjects already in OUT.")] = False,
+    style: Annotated[str, typer.Option("--style", help="Outfits: default | loose (only long dresses and skirts, "
+                                       "coats, wide trousers, long hair: cloth far from the body).")] = "default",
 ) -> None:
     """Synthesise clothed ANNY people with exact body fits, in the generic subject layout."""
     from datagen.synth.generate import parse_defects, synthesize_dataset
@@ -344,7 +346,7 @@ def synth_command(
     chosen = parse_defects(defects) | {n for n, on in
                                        (("holes", holes), ("fragments", fragments), ("non_manifold", non_manifold)) if on}
     options = SynthOptions(defects=tuple(sorted(chosen)), texture_size=texture_size, edge_length=edge_length,
-                           overwrite=overwrite)
+                           overwrite=overwrite, style=style)
 
     def on_subject(path: Path, seconds: float, reused: bool) -> None:
         typer.echo(f"{path.name}: {'already there, kept' if reused else f'{seconds:.1f} s'}")

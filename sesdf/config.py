@@ -192,6 +192,8 @@ class TrainConfig:
 @dataclass(frozen=True)
 class ReconstructConfig:
     resolution: int = 256  # grid cells along the box's longest side
+    # Coarse-to-fine: exact on a grid of >= this many cells, refined only near the surface (0: dense grid).
+    coarse_resolution: int = 32
     padding: float = 0.1  # grid box = body bounding box padded by this fraction of the body height
     chunk: int = 65536  # grid points evaluated at once (bounds memory)
     threshold: float = 0.5  # occupancy iso-level
@@ -200,6 +202,8 @@ class ReconstructConfig:
     def validate(self) -> tuple[str, str] | None:
         if not 8 <= self.resolution <= 1024:
             return "resolution", "must be between 8 and 1024"
+        if self.coarse_resolution < 0:
+            return "coarse_resolution", "must be 0 (dense grid) or a number of cells"
         if not 0 <= self.padding < 1:
             return "padding", "must be in [0, 1)"
         if self.chunk < 1:

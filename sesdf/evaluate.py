@@ -10,7 +10,8 @@ shards (Chamfer, P2S, 4-view normal-image error), and, for continuity with earli
 (Chamfer and P2S against the subject's G_s sample cloud, Occupancy Networks' normal consistency). For a
 shard without the scan the ICON Chamfer / P2S fall back to the G_s values (marked *) and the normal
 error is n/a. Every table carries the "body fit only" row: the conditioning body's own SDF through the
-same grid and clean-up, scored the same way.
+same grid and clean-up, scored the same way, and the extraction floor: that body mesh's Chamfer against
+the body itself, the error the grid and marching cubes alone cost a perfect field.
 """
 
 from __future__ import annotations
@@ -28,15 +29,25 @@ from datagen.api import InputError
 from sesdf.checkpoint import atomic_write_text
 from sesdf.config import EvalConfig, ReconstructConfig
 from sesdf.data import open_dataset, perturbed_fit_count
-from sesdf.metrics import ICON_SAMPLES, ScanTruth, SurfaceTruth, icon_metrics, mesh_metrics
+from sesdf.metrics import (
+    CM,
+    ICON_SAMPLES,
+    ScanTruth,
+    SurfaceTruth,
+    icon_metrics,
+    mesh_metrics,
+    point_to_mesh,
+    sample_mesh,
+)
 from sesdf.normal_images import ICON_SIZE
 from sesdf.reconstruct import (
     BodyGridFeatures,
-    body_grid,
     body_only_mesh,
     load_model,
     prepare_views,
+    reconstruct_grid,
     reconstruct_mesh,
+    refine_step,
     save_mesh,
 )
 
@@ -67,6 +78,7 @@ class EvalReport:
     rows: list[SubjectScore]
     settings: dict = field(default_factory=dict)
     body_rows: list[SubjectScore] = field(default_factory=list)  # the body fit alone, one per subject
+    floor_mm: list[float] = field(default_factory=list)  # extraction floor (Chamfer, mm), one per subject
 
     def mean(self) -> dict[str, float]:
         return _means(self.rows)
@@ -113,12 +125,36 @@ class EvalReport:
             note = f" ({r.empty} empty)" if r.empty else ""
             lines.append(f"| {r.subject}{note} | {yaws} | {_cells(_values(r), r.truth)} |")
         lines.append(f"| **mean** | | {_cells(self.mean(), _truth(self.rows), bold=True)} |")
+        if self.floor_mm:
+            lines += ["", floor_line(float(np.mean(self.floor_mm)), s)]
         if self.body_rows:
             label = BODY_ROW if s.get("body_fit", "exact") == "exact" else f"{BODY_ROW} ({s['body_fit']})"
             empty = _empty(self.body_rows)
             note = f" ({empty} empty)" if empty else ""
             lines.append(f"| {label}{note} | | {_cells(self.body_mean(), _truth(self.body_rows))} |")
         return "\n".join(lines) + "\n"
+
+
+def floor_line(floor_mm: float, settings: dict) -> str:
+    c2f = settings.get("coarse_to_fine_from")
+    how = f"coarse to fine from {c2f}" if c2f else "dense"
+    return (f"Extraction floor: the exact body SDF through this extraction (grid {settings.get('resolution')}, "
+            f"{how}) scores Chamfer {floor_mm:.2f} mm against the body itself (mean over subjects).")  # fmt: skip
+
+
+def extraction_floor_mm(
+    vertices: np.ndarray, faces: np.ndarray, body_v: np.ndarray, body_f: np.ndarray, samples: int,
+    rng: np.random.Generator,
+) -> float:  # fmt: skip
+    """Chamfer (mm, (a->b + b->a) / 2 of mean point-to-surface distances) of an extracted body mesh against
+    the body mesh it came from."""
+    if len(faces) == 0:
+        return float("nan")
+    a = sample_mesh(vertices, faces, samples, rng).points
+    b = sample_mesh(body_v, body_f, samples, rng).points
+    there = point_to_mesh(a, body_v, body_f)[0].mean()
+    back = point_to_mesh(b, vertices, faces)[0].mean()
+    return float((there + back) / 2 * CM * 10)
 
 
 def _values(r: SubjectScore) -> dict[str, float]:
@@ -224,7 +260,7 @@ def evaluate(
     missing = sorted(set(ids) - set(ds.subject_ids))
     if missing:
         raise InputError(f"no subject {missing[0]!r} in these shards", shards)
-    rows, body_rows = [], []
+    rows, body_rows, floors = [], [], []
     for sid in ids:
         rec = ds.subject(sid)
         picks = nearest_views(rec.yaws_deg, ecfg.yaws_deg)
@@ -232,7 +268,7 @@ def evaluate(
         truth, scan = subject_truth(rec), subject_scan(rec)
         kind = "scan" if scan is not None else "samples"
         body_v = eval_body_vertices(rec, ecfg.body_fit)
-        grid = body_grid(body_v, rcfg.resolution, rcfg.padding)
+        grid = reconstruct_grid(body_v, rcfg)
         feats = BodyGridFeatures(body_v.astype(np.float64), rec.body_faces, grid, rcfg.chunk)
         groups = [[v] for v in views] if ecfg.mode == "single" else [views]
         scores, empty = [], 0
@@ -251,18 +287,21 @@ def evaluate(
         body = score_mesh(bv, bf, truth, scan, ecfg.samples, np.random.default_rng([ecfg.seed, BODY_SEED]),
                           ecfg.normal_image_size)  # fmt: skip
         body_rows.append(_subject_row(sid, [], [body], int(len(bf) == 0), kind))
+        floors.append(extraction_floor_mm(bv, bf, body_v, rec.body_faces, ecfg.samples,
+                                          np.random.default_rng([ecfg.seed, BODY_SEED, 1])))  # fmt: skip
         if on_subject:
             on_subject(row)
     settings = {
         "mode": ecfg.mode,
         "resolution": rcfg.resolution,
+        "coarse_to_fine_from": rcfg.resolution // refine_step(rcfg) if refine_step(rcfg) > 1 else None,
         "samples": ecfg.samples,
         "yaws": list(ecfg.yaws_deg),
         "body_fit": ecfg.body_fit,
         "icon_samples": ICON_SAMPLES,
         "normal_image_size": ecfg.normal_image_size,
     }
-    report = EvalReport(rows, settings, body_rows)
+    report = EvalReport(rows, settings, body_rows, floors)
     if out_dir is not None:
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)

@@ -1,8 +1,11 @@
 """Images + body -> mesh: occupancy on a grid around the body (chunked), then marching cubes.
 
 The grid box is the body's bounding box padded by `padding` x body height, with cubic cells and
-`resolution` cells along its longest side. Body features (d', n') of the grid are computed once per body
-with datagen's own body-feature code (the same the shards were baked with) and reused for every view set.
+`resolution` cells along its longest side. The field is evaluated coarse to fine (PIFu's
+`eval_grid_octree` idea): exactly on a grid of about `coarse_resolution` cells, then, halving the step,
+only in the cells near the iso-level; elsewhere the finer points are interpolated, which cannot create a
+crossing. Body features (d', n') are computed with datagen's own body-feature code (the same the shards
+were baked with) for the grid points the field is asked about, once per body, and reused for every view set.
 """
 
 from __future__ import annotations
@@ -40,16 +43,32 @@ class Grid:
         return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
 
 
-def body_grid(body_vertices: np.ndarray, resolution: int, padding: float) -> Grid:
+def body_grid(body_vertices: np.ndarray, resolution: int, padding: float, multiple: int = 1) -> Grid:
+    """`multiple`: cells per axis rounded up to a multiple of it (the coarse-to-fine step)."""
     v = np.asarray(body_vertices, dtype=np.float64)
     height = float(v[:, 1].max() - v[:, 1].min())
     lo, hi = v.min(axis=0) - padding * height, v.max(axis=0) + padding * height
     cell = float((hi - lo).max()) / resolution
-    shape = tuple(int(np.ceil((hi[i] - lo[i]) / cell)) + 1 for i in range(3))
+    shape = tuple(int(np.ceil(np.ceil((hi[i] - lo[i]) / cell) / multiple)) * multiple + 1 for i in range(3))
     return Grid(lo, cell, shape)
 
 
-def evaluate_grid(fn: Callable[[np.ndarray, slice], np.ndarray], grid: Grid, chunk: int) -> np.ndarray:
+def refine_step(cfg: ReconstructConfig) -> int:
+    """Fine cells per coarse cell: the largest power of two keeping the coarse grid >= coarse_resolution."""
+    step = 1
+    while cfg.coarse_resolution and cfg.resolution // (2 * step) >= cfg.coarse_resolution:
+        step *= 2
+    return step
+
+
+def reconstruct_grid(body_vertices: np.ndarray, cfg: ReconstructConfig) -> Grid:
+    return body_grid(body_vertices, cfg.resolution, cfg.padding, refine_step(cfg))
+
+
+GridFn = Callable[[np.ndarray, np.ndarray | slice], np.ndarray]
+
+
+def evaluate_grid(fn: GridFn, grid: Grid, chunk: int) -> np.ndarray:
     """fn(points (n, 3), rows) -> values (n,), called chunk by chunk; returns the (nx, ny, nz) volume."""
     pts = grid.points()
     out = np.empty(len(pts), dtype=np.float32)
@@ -57,6 +76,78 @@ def evaluate_grid(fn: Callable[[np.ndarray, slice], np.ndarray], grid: Grid, chu
         rows = slice(a, min(a + chunk, len(pts)))
         out[rows] = fn(pts[rows], rows)
     return out.reshape(grid.shape)
+
+
+def _evaluate_at(fn: GridFn, grid: Grid, index: np.ndarray, chunk: int) -> np.ndarray:
+    """fn at the grid points of the (n, 3) integer indices; rows are their flat (C order) indices."""
+    flat = np.ravel_multi_index(tuple(index.T), grid.shape)
+    out = np.empty(len(index), dtype=np.float32)
+    for a in range(0, len(index), chunk):
+        rows = flat[a : a + chunk]
+        out[a : a + chunk] = fn(grid.lo + grid.cell * index[a : a + chunk], rows)
+    return out
+
+
+def _upsample(volume: np.ndarray) -> np.ndarray:
+    """Trilinear values at the midpoints: (n,) -> (2n - 1,) per axis."""
+    for axis in range(3):
+        shape = list(volume.shape)
+        shape[axis] = 2 * shape[axis] - 1
+        out = np.empty(shape, dtype=volume.dtype)
+        even = [slice(None)] * 3
+        odd = [slice(None)] * 3
+        even[axis], odd[axis] = slice(0, None, 2), slice(1, None, 2)
+        out[tuple(even)] = volume
+        lo = volume[tuple(slice(0, -1) if a == axis else slice(None) for a in range(3))]
+        hi = volume[tuple(slice(1, None) if a == axis else slice(None) for a in range(3))]
+        out[tuple(odd)] = 0.5 * (lo + hi)
+        volume = out
+    return volume
+
+
+def _near_level(volume: np.ndarray, level: float) -> np.ndarray:
+    """Cells (n - 1 per axis) whose corners straddle `level`, dilated by one cell: a crossing the coarse
+    corners miss next to a seen one is still refined."""
+    from scipy.ndimage import binary_dilation
+
+    corners = [volume[i : i + volume.shape[0] - 1, j : j + volume.shape[1] - 1, k : k + volume.shape[2] - 1]
+               for i in (0, 1) for j in (0, 1) for k in (0, 1)]  # fmt: skip
+    lo, hi = np.minimum.reduce(corners), np.maximum.reduce(corners)
+    return binary_dilation((lo <= level) & (hi >= level), np.ones((3, 3, 3), bool))
+
+
+def coarse_to_fine_grid(fn: GridFn, grid: Grid, step: int, level: float, chunk: int) -> np.ndarray:
+    """The (nx, ny, nz) volume evaluated exactly every `step` points and, step halving, at every point of the
+    cells near `level`; the rest interpolated. Each axis must have a multiple of `step` cells."""
+    if any((n - 1) % step for n in grid.shape):
+        raise ValueError(f"grid {grid.shape} is not a multiple of the coarse step {step}")
+    axes = [np.arange(0, n, step) for n in grid.shape]
+    index = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    volume = _evaluate_at(fn, grid, index, chunk).reshape([len(a) for a in axes])
+    while step > 1:
+        cells = _near_level(volume, level)
+        volume, step = _upsample(volume), step // 2
+        # Points of a refined cell not yet exact: those with an odd index on some axis of the new lattice.
+        fine = np.zeros(volume.shape, dtype=bool)
+        for di in (0, 1, 2):
+            for dj in (0, 1, 2):
+                for dk in (0, 1, 2):
+                    fine[di : di + 2 * cells.shape[0] : 2, dj : dj + 2 * cells.shape[1] : 2,
+                         dk : dk + 2 * cells.shape[2] : 2] |= cells  # fmt: skip
+        fine[::2, ::2, ::2] = False
+        todo = np.argwhere(fine)
+        volume[tuple(todo.T)] = _evaluate_at(fn, grid, todo * step, chunk)
+    return volume
+
+
+def field_volume(fn: GridFn, grid: Grid, cfg: ReconstructConfig, level: float) -> np.ndarray:
+    """The field on the grid, coarse to fine where the grid allows the config's step, else dense."""
+    step = refine_step(cfg)
+    while step > 1 and any((n - 1) % step for n in grid.shape):
+        step //= 2
+    if step == 1:
+        return evaluate_grid(fn, grid, cfg.chunk)
+    return coarse_to_fine_grid(fn, grid, step, level, cfg.chunk)
 
 
 def extract_mesh(volume: np.ndarray, grid: Grid, level: float) -> tuple[np.ndarray, np.ndarray]:
@@ -105,16 +196,36 @@ def prepare_views(views: list[tuple[np.ndarray, np.ndarray, Camera]], size: int)
 
 
 class BodyGridFeatures:
-    """Body SDF and normals of every grid point, computed once per body."""
+    """Body SDF and normals of grid points (by flat index), each computed once per body when first asked."""
 
     def __init__(self, body_vertices: np.ndarray, body_faces: np.ndarray, grid: Grid, chunk: int):
         self.vertices, self.faces, self.grid = body_vertices, body_faces, grid
-        pts = grid.points()
-        self.sdf = np.empty(len(pts), dtype=np.float32)
-        self.normals = np.empty((len(pts), 3), dtype=np.float32)
-        for a in range(0, len(pts), chunk * 4):
-            f = body_features(body_vertices, body_faces, pts[a : a + chunk * 4])
-            self.sdf[a : a + chunk * 4], self.normals[a : a + chunk * 4] = f.sdf, f.normals
+        self._keys = np.zeros(0, dtype=np.int64)  # sorted flat indices computed so far
+        self._sdf = np.zeros(0, dtype=np.float32)
+        self._normals = np.zeros((0, 3), dtype=np.float32)
+
+    @property
+    def evaluated(self) -> int:
+        """Grid points whose body features have been computed."""
+        return len(self._keys)
+
+    def at(self, rows: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray]:
+        """(sdf (n,), normals (n, 3)) of the grid points with these flat indices."""
+        total = int(np.prod(self.grid.shape))
+        idx = np.arange(*rows.indices(total)) if isinstance(rows, slice) else np.asarray(rows, dtype=np.int64)
+        pos = np.minimum(np.searchsorted(self._keys, idx), max(len(self._keys) - 1, 0))
+        missing = np.unique(idx[self._keys[pos] != idx] if len(self._keys) else idx)
+        if len(missing):
+            pts = self.grid.lo + self.grid.cell * np.stack(np.unravel_index(missing, self.grid.shape), axis=1)
+            f = body_features(self.vertices, self.faces, pts)
+            keys = np.concatenate([self._keys, missing])
+            # A dense grid asks in increasing order: appending keeps the keys sorted without a sort.
+            order = slice(None) if not len(self._keys) or missing[0] > self._keys[-1] else np.argsort(keys)
+            self._keys = keys[order]
+            self._sdf = np.concatenate([self._sdf, f.sdf.astype(np.float32)])[order]
+            self._normals = np.concatenate([self._normals, f.normals.astype(np.float32)])[order]
+            pos = np.searchsorted(self._keys, idx)
+        return self._sdf[pos], self._normals[pos]
 
 
 @torch.no_grad()
@@ -129,7 +240,8 @@ def model_occupancy(
     calib = torch.from_numpy(views.calib.astype(np.float32))[None]
     multi = len(views.images) > 1 and model.config.fusion in ("occlusion", "visibility")
 
-    def fn(points: np.ndarray, rows: slice) -> np.ndarray:
+    def fn(points: np.ndarray, rows: np.ndarray | slice) -> np.ndarray:
+        body_sdf, body_normals = body.at(rows)
         gaps = None
         if multi:
             gaps = torch.from_numpy(
@@ -139,13 +251,13 @@ def model_occupancy(
             enc,
             torch.from_numpy(points.astype(np.float32))[None],
             calib,
-            torch.from_numpy(body.sdf[rows])[None],
-            torch.from_numpy(body.normals[rows])[None],
+            torch.from_numpy(body_sdf)[None],
+            torch.from_numpy(body_normals)[None],
             gaps,
         )
         return pred.occupancy[0].numpy()
 
-    return evaluate_grid(fn, body.grid, cfg.chunk)
+    return field_volume(fn, body.grid, cfg, cfg.threshold)
 
 
 def reconstruct_mesh(
@@ -156,9 +268,10 @@ def reconstruct_mesh(
 
 
 def body_only_mesh(body: BodyGridFeatures, cfg: ReconstructConfig) -> tuple[np.ndarray, np.ndarray]:
-    """The body fit alone through the model's grid and clean-up: marching cubes of its own SDF (inside
-    negative, by winding number) at 0, the baseline a reconstruction must beat."""
-    v, f = extract_mesh(-body.sdf.reshape(body.grid.shape), body.grid, 0.0)
+    """The body fit alone through the model's grid, extraction and clean-up: marching cubes of its own SDF
+    (inside negative, by winding number) at 0, the baseline a reconstruction must beat."""
+    volume = field_volume(lambda points, rows: -body.at(rows)[0], body.grid, cfg, 0.0)
+    v, f = extract_mesh(volume, body.grid, 0.0)
     return largest_component(v, f) if cfg.largest_component else (v, f)
 
 
@@ -285,7 +398,7 @@ def reconstruct_files(
     views = prepare_views(
         [(r, m, c) for r, m, c in zip(rgbs, alphas, cams, strict=True)], cfg.model.image_size
     )
-    grid = body_grid(body_v, rcfg.resolution, rcfg.padding)
+    grid = reconstruct_grid(body_v, rcfg)
     feats = BodyGridFeatures(body_v, body_f, grid, rcfg.chunk)
     v, f = reconstruct_mesh(model, views, feats, rcfg)
     if len(f) == 0:
@@ -293,3 +406,12 @@ def reconstruct_files(
             "the model found no surface (occupancy never crosses the threshold) for these inputs", ckpt
         )
     return save_mesh(out, v, f), len(v), len(f), written
+
+
+def gradient_normals(field: Callable[[np.ndarray], np.ndarray], points: np.ndarray, eps: float) -> np.ndarray:
+    """Unit outward normals at `points` from central differences of an inside-high field (occupancy, or a
+    negated SDF): the field's own normals rather than the facets marching cubes cut from it."""
+    offsets = np.eye(3) * eps
+    grad = np.stack([field(points + o) - field(points - o) for o in offsets], axis=1)
+    n = -grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-12)
+    return n

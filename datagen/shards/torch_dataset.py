@@ -77,7 +77,9 @@ def chosen_views(rec: SubjectRecord, views, rng: np.random.Generator) -> list[in
 
 
 def _tensor(a: np.ndarray) -> torch.Tensor:
-    return torch.from_numpy(np.ascontiguousarray(a))
+    a = np.ascontiguousarray(a)
+    # Decoded arrays can be read-only views of the member's bytes; a tensor must own writable memory.
+    return torch.from_numpy(a if a.flags.writeable else a.copy())
 
 
 def _channels_first(a: np.ndarray) -> np.ndarray:

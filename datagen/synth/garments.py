@@ -78,6 +78,7 @@ class Top:
     neckline: str = "crew"  # "crew" | "v" | "scoop" | "collar"
     neck_depth: float = 0.0  # how far the neckline dips in front, metres
     open_front: float = 0.0  # half-width of an open front (jackets), metres
+    drape: float = 0.02  # metres the cloth hangs out towards the hem at looseness 1 (coats: more)
 
 
 @dataclass(frozen=True)
@@ -88,6 +89,7 @@ class Bottom:
     looseness: float
     waist: float  # rest-pose height of the waistband
     length: float  # leg coordinate where the legs end
+    flare: float = 0.02  # metres the legs widen towards the hem at looseness 1 (wide trousers: more)
 
 
 @dataclass(frozen=True)
@@ -304,7 +306,7 @@ def _top_offsets(
     y = rest[:, 1]
     hem = top.hem if tuck is None else tuck
     base = top.offset * (1.0 + 0.35 * wave_noise(rng, 0.25)(rest))
-    drape = top.looseness * 0.02 * smoothstep(lm.hip + 0.55 * lm.torso, hem, y)  # hangs loose towards the hem
+    drape = top.looseness * top.drape * smoothstep(lm.hip + 0.55 * lm.torso, hem, y)  # hangs loose towards the hem
     if tuck is not None:  # a waistband presses a tucked top flat (and what is below it is hidden anyway)
         pressed = 1.0 - 0.85 * smoothstep(tuck + 0.05, tuck, y)
         base, drape = base * pressed, drape * pressed
@@ -332,7 +334,7 @@ def _bottom_offsets(surface: Surface, body: Body, bottom: Bottom, rng: np.random
         s: float(np.linalg.norm(joint(body, f"lowerleg01.{s}", True) - joint(body, f"upperleg01.{s}", True)))
         for s in "LR"
     }
-    flare = bottom.looseness * 0.02 * smoothstep(0.2, 0.9, leg_m / (2.0 * max(knee_m.values())))
+    flare = bottom.looseness * bottom.flare * smoothstep(0.2, 0.9, leg_m / (2.0 * max(knee_m.values())))
     waistband = 1.0 - 0.6 * smoothstep(bottom.waist - 0.06, bottom.waist - 0.005, rest[:, 1])
     d = (base + flare) * waistband * _gravity(surface)
     knees = {s: _bend(body, f"upperleg01.{s}", f"lowerleg01.{s}", f"foot.{s}") for s in "LR"}

@@ -41,6 +41,7 @@ class SynthOptions:
     texture_size: int = 1024
     edge_length: float = 0.011  # longest body edge (m) before garments are displaced; smaller = denser scan
     overwrite: bool = False  # replace complete subjects already in the folder
+    style: str = "default"  # which outfits: any of outfits.OUTFIT_STYLES ("loose": only cloth far from the body)
 
     def __post_init__(self) -> None:
         check_defects(self.defects)
@@ -48,15 +49,20 @@ class SynthOptions:
             raise ConfigError(f"texture_size {self.texture_size} is outside 64..8192")
         if not 0.004 <= self.edge_length <= 0.05:
             raise ConfigError(f"edge_length {self.edge_length} m is outside 0.004..0.05")
+        if self.style not in outfits.OUTFIT_STYLES:
+            raise ConfigError(f"unknown outfit style {self.style!r}; known: {', '.join(outfits.OUTFIT_STYLES)}")
 
     def recipe(self) -> dict[str, str | int | float]:
         """What, besides seed and index, decides a subject's bytes (recorded in [extra], checked on resume)."""
-        return {
+        recipe: dict[str, str | int | float] = {
             "generator": GENERATOR,
             "defects": ",".join(d for d in KNOWN_DEFECTS if d in self.defects) or "none",
             "texture_size": self.texture_size,
             "edge_length": self.edge_length,
         }
+        if self.style != "default":  # recorded only when set, so default subjects keep their bytes
+            recipe["style"] = self.style
+        return recipe
 
 
 @dataclass(frozen=True)
@@ -85,7 +91,7 @@ def synthesize_subject(index: int, seed: int, options: SynthOptions) -> SynthSub
     surface = body_surface(body, options.edge_length)
     lm = garments.landmarks(body, surface)
     rng = stage_rng(seed, index, "garments")
-    outfit = outfits.random_outfit(rng, body, lm)
+    outfit = outfits.OUTFIT_STYLES[options.style](rng, body, lm)
     dressed = garments.dress(surface, body, lm, outfit, rng)
     pieces = []
     if outfit.skirt is not None:
@@ -218,7 +224,8 @@ def _check_same_recipe(folder: Path, seed: int, index: int, options: SynthOption
         extra = tomllib.loads(path.read_text()).get("extra", {})
     except (OSError, tomllib.TOMLDecodeError) as e:
         raise InputError(f"existing subject is unreadable ({e}); remove it or pass --overwrite", path) from e
-    wanted = {"seed": seed, "index": index, **options.recipe()}
+    wanted = {"seed": seed, "index": index, "style": "default", **options.recipe()}
+    extra = {"style": "default", **extra}  # default subjects record no style (their bytes predate styles)
     for key, value in wanted.items():
         if extra.get(key) != value:
             raise InputError(

@@ -39,6 +39,11 @@ def test_eval_prints_the_icon_columns_and_the_body_only_row(tiny_shards, tiny_ru
     assert "| Chamfer (cm) | P2S (cm) | Normal err | Chamfer G_s (cm) | P2S G_s (cm) | NC |" in md
     assert f"| {BODY_ROW} | | {body.icon_chamfer_cm:.3f} | {body.icon_p2s_cm:.3f} |" in md
     assert "fall back" not in md  # every subject scored against its scan
+    # The extraction floor: the exact body through grid 24 (dense) lands within a cell of the body.
+    grid_cell_mm = body_grid(rec.body_vertices, 24, ReconstructConfig().padding).cell * 1000
+    assert len(report.floor_mm) == 1 and 0 < report.floor_mm[0] < grid_cell_mm
+    assert f"Extraction floor: the exact body SDF through this extraction (grid 24, dense) scores Chamfer " \
+           f"{report.floor_mm[0]:.2f} mm" in md  # fmt: skip
     csv = (tmp_path / "eval" / "eval.csv").read_text().splitlines()
     assert csv[0].startswith("subject,source,yaws_deg," + ",".join(METRICS[:2]))
     assert any(line.startswith(f"synth_0002,{BODY_ROW},,") for line in csv) and csv[-1].startswith("mean,")
@@ -53,6 +58,37 @@ def test_body_only_mesh_is_the_body_through_the_model_grid(tiny_shards):
     # Marching cubes of the body's own SDF lands on the body within a grid cell (a few cm at 32 cells).
     d, _ = point_to_mesh(v, rec.body_vertices, rec.body_faces)
     assert len(f) > 500 and np.percentile(d, 95) < grid.cell and d.max() < 2 * grid.cell
+
+
+@pytest.mark.parametrize("preset", ["light", "paper"])
+def test_the_presets_extraction_floor_is_under_a_millimetre_on_a_real_body(tiny_shards, preset):
+    from sesdf.config import load_config
+    from sesdf.evaluate import extraction_floor_mm
+    from sesdf.reconstruct import reconstruct_grid, refine_step
+
+    rec = ShardDataset(tiny_shards).subject("synth_0001")
+    rcfg = load_config(preset).reconstruct
+    assert refine_step(rcfg) > 1  # coarse to fine
+    body_v = rec.body_vertices.astype(np.float64)
+    feats = BodyGridFeatures(body_v, rec.body_faces, reconstruct_grid(body_v, rcfg), rcfg.chunk)
+    v, f = body_only_mesh(feats, rcfg)
+    assert extraction_floor_mm(v, f, body_v, rec.body_faces, 5000, np.random.default_rng(0)) < 1.0
+    assert feats.evaluated < 0.25 * np.prod(feats.grid.shape)  # body features only where refined
+
+
+def test_the_model_is_extracted_coarse_to_fine_as_on_the_dense_grid(tiny_shards, tiny_run):
+    from sesdf.reconstruct import load_model, prepare_views, reconstruct_mesh
+
+    model, cfg = load_model(tiny_run)
+    rec = ShardDataset(tiny_shards).subject("synth_0002")
+    view = rec.view(0)
+    inputs = prepare_views([(view.rgb, view.mask, view.camera)], cfg.model.image_size)
+    body_v = rec.body_vertices.astype(np.float64)
+    feats = BodyGridFeatures(body_v, rec.body_faces, body_grid(body_v, 48, 0.1, multiple=4), 8192)
+    dense = reconstruct_mesh(model, inputs, feats, ReconstructConfig(resolution=48, coarse_resolution=0))
+    c2f = reconstruct_mesh(model, inputs, feats, ReconstructConfig(resolution=48, coarse_resolution=12))
+    assert len(dense[1]) > 500
+    assert np.array_equal(dense[0], c2f[0]) and np.array_equal(dense[1], c2f[1])
 
 
 def test_a_shard_without_the_scan_falls_back_to_the_samples_with_a_note(synth_subjects, tiny_run, tmp_path):

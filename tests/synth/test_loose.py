@@ -1,0 +1,122 @@
+"""`datagen synth --style loose`: only cloth far from the body, loadable, deterministic, and the default unchanged."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from datagen.cli import app
+from datagen.core.errors import ConfigError, InputError
+from datagen.run.bake import bake
+from datagen.shards.reader import ShardDataset
+from datagen.shards.verify import verify_shards
+from datagen.synth.generate import SynthOptions, synthesize_dataset
+from datagen.synth.looseness import looseness
+from tests.synth.conftest import SMALL
+from tests.synth.test_generate import FILES
+
+LOOSE = dataclasses.replace(SMALL, style="loose")
+ROOT = Path(__file__).resolve().parents[2]
+LOOSE_GARMENTS = {"maxi_dress", "dress", "long_skirt", "wide_trousers", "long_coat"}
+# SHA-256 of synth_0000 (seed 0, SMALL options) as written before outfit styles existed: the default keeps its bytes.
+DEFAULT_SUBJECT_0 = {
+    "body.npz": "11a1446fd5fe00cb4b8f9c2de8d6bfa443ac65a2faa6370965e14325067551a9",
+    "body.ply": "915403c89c7460b2af2ac3931d0fc648f3bf07f60e3979144e157a5cc05c1b41",
+    "regions.png": "5888edd722bbc2e6280edc3db5ae4fa04fb6556f5a57496e4610a9dd526ffed8",
+    "scan.mtl": "8d1da7ef39d52b0c67cf8bc1d5b511911a93c33cb1aac52eee0dc383eb6533d9",
+    "scan.obj": "e2bdb686c71f95aed5c65d2e36d9a91186758a9ae11aeee8c7ec15f27f4c6839",
+    "subject.toml": "f661bc8018d5b391535e8b9633dbebdd96411fa54ade0c254248b5d813e89764",
+    "texture.png": "c995ba9742df7a9cbc9e717669a8b357564b17bdaf664c02898f202a1492c73c",
+}
+
+
+@pytest.fixture(scope="module")
+def loose_dataset(tmp_path_factory):
+    """Subjects 0 and 1 of seed 0 in the loose style: the same bodies as clean_dataset's."""
+    out = tmp_path_factory.mktemp("synth_loose")
+    synthesize_dataset(out, 2, 0, LOOSE)
+    return out
+
+
+def test_the_default_style_keeps_its_bytes(clean_dataset):
+    got = {n: hashlib.sha256((clean_dataset / "synth_0000" / n).read_bytes()).hexdigest() for n in FILES}
+    assert got == DEFAULT_SUBJECT_0
+
+
+def test_loose_subjects_record_their_style_and_wear_only_loose_garments(loose_dataset, clean_dataset):
+    for name in ("synth_0000", "synth_0001"):
+        extra = tomllib.loads((loose_dataset / name / "subject.toml").read_text())["extra"]
+        default = tomllib.loads((clean_dataset / name / "subject.toml").read_text())["extra"]
+        assert extra["style"] == "loose" and "style" not in default
+        assert extra["pose"] == default["pose"] and extra["phenotype_height"] == default["phenotype_height"]
+        garments = extra["outfit"].split(",")
+        assert garments[0] == "long" and set(garments) & LOOSE_GARMENTS, garments  # long hair, a loose garment
+
+
+def test_loose_subjects_pass_inspect(loose_dataset):
+    result = CliRunner().invoke(app, ["inspect", str(loose_dataset)])
+    assert result.exit_code == 0, result.output
+    assert result.output.count(" ok ") == 2
+
+
+def test_loose_cloth_stands_far_further_off_the_body(loose_dataset, clean_dataset):
+    for name in ("synth_0000", "synth_0001"):
+        loose, default = looseness(loose_dataset / name), looseness(clean_dataset / name)
+        assert default.far_fraction < 0.02 and default.p95_m < 0.04  # measured 0.000 / 0.005, 2.6 / 2.4 cm
+        assert loose.far_fraction > default.far_fraction + 0.15  # measured 0.34 / 0.25
+        assert loose.p95_m > default.p95_m + 0.03  # measured 18 / 8 cm
+
+
+def test_same_seed_gives_identical_loose_bytes(loose_dataset, tmp_path):
+    synthesize_dataset(tmp_path, 1, 0, LOOSE)
+    for name in FILES:
+        assert (tmp_path / "synth_0000" / name).read_bytes() == (loose_dataset / "synth_0000" / name).read_bytes()
+
+
+def test_resume_refuses_a_folder_of_the_other_style(clean_dataset, loose_dataset):
+    with pytest.raises(InputError, match="style='default', not 'loose'"):
+        synthesize_dataset(clean_dataset, 1, 0, LOOSE)
+    with pytest.raises(InputError, match="style='loose', not 'default'"):
+        synthesize_dataset(loose_dataset, 1, 0, SMALL)
+    assert len(synthesize_dataset(loose_dataset, 2, 0, LOOSE)) == 2  # same style: kept
+
+
+def test_an_unknown_style_is_a_config_error():
+    with pytest.raises(ConfigError, match="unknown outfit style 'baggy'; known: default, loose"):
+        SynthOptions(style="baggy")
+
+
+def test_a_loose_subject_bakes_with_the_loose_recipes_perturbation(tmp_path):
+    """tiny.toml's views with render_configs/loose_heldout.toml's [perturb] section as shipped."""
+    shipped = (ROOT / "render_configs" / "loose_heldout.toml").read_text()
+    perturb = shipped[shipped.index("[perturb]") :]
+    recipe = tmp_path / "loose_tiny.toml"
+    recipe.write_text((ROOT / "render_configs" / "tiny.toml").read_text() + "\n" + perturb)
+    synthesize_dataset(tmp_path / "one", 1, 0, LOOSE)
+    result = bake(tmp_path / "one", recipe, tmp_path / "shards", workers=1)
+    assert not result.failures
+    assert verify_shards(tmp_path / "shards").ok
+    ds = ShardDataset(tmp_path / "shards")
+    assert ds.manifest["recipe"]["perturb"]["enabled"] and ds.manifest["recipe"]["perturb"]["pose_sigma_rad"] == 0.05
+    rec = ds.subject("synth_0000")
+    assert rec.num_perturbed_fits == 1
+    exact, noisy = rec.body_vertices_of(), rec.body_vertices_of(0)
+    moved = np.linalg.norm(noisy - exact, axis=1)
+    assert 0.002 < np.median(moved) < 0.1  # ICON-sized noise: millimetres to centimetres, not metres
+
+
+def test_the_synth_command_takes_the_style(loose_dataset, tmp_path):
+    args = ["synth", "--count", "1", "--out", str(tmp_path), "--texture-size", "256", "--edge-length", "0.02"]
+    result = CliRunner().invoke(app, [*args, "--style", "loose"])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "synth_0000" / "scan.obj").read_bytes() == (loose_dataset / "synth_0000" / "scan.obj").read_bytes()
+    bad = subprocess.run([sys.executable, "-m", "datagen.cli", *args, "--style", "baggy"], capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.strip() == "error: unknown outfit style 'baggy'; known: default, loose"

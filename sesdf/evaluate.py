@@ -125,13 +125,13 @@ class EvalReport:
             note = f" ({r.empty} empty)" if r.empty else ""
             lines.append(f"| {r.subject}{note} | {yaws} | {_cells(_values(r), r.truth)} |")
         lines.append(f"| **mean** | | {_cells(self.mean(), _truth(self.rows), bold=True)} |")
-        if self.floor_mm:
-            lines += ["", floor_line(float(np.mean(self.floor_mm)), s)]
-        if self.body_rows:
+        if self.body_rows:  # inside the table: the model must beat its own input to count
             label = BODY_ROW if s.get("body_fit", "exact") == "exact" else f"{BODY_ROW} ({s['body_fit']})"
             empty = _empty(self.body_rows)
             note = f" ({empty} empty)" if empty else ""
             lines.append(f"| {label}{note} | | {_cells(self.body_mean(), _truth(self.body_rows))} |")
+        if self.floor_mm:
+            lines += ["", floor_line(float(np.mean(self.floor_mm)), s)]
         return "\n".join(lines) + "\n"
 
 

@@ -38,6 +38,10 @@ def test_eval_prints_the_icon_columns_and_the_body_only_row(tiny_shards, tiny_ru
     md = (tmp_path / "eval" / "eval.md").read_text()
     assert "| Chamfer (cm) | P2S (cm) | Normal err | Chamfer G_s (cm) | P2S G_s (cm) | NC |" in md
     assert f"| {BODY_ROW} | | {body.icon_chamfer_cm:.3f} | {body.icon_p2s_cm:.3f} |" in md
+    table = [line for line in md.splitlines() if line.startswith("|")]
+    lines = md.splitlines()
+    assert lines.index(table[-1]) - lines.index(table[0]) == len(table) - 1  # one table, no line inside it
+    assert table[-2].startswith("| **mean**") and table[-1].startswith(f"| {BODY_ROW} |")
     assert "fall back" not in md  # every subject scored against its scan
     # The extraction floor: the exact body through grid 24 (dense) lands within a cell of the body.
     grid_cell_mm = body_grid(rec.body_vertices, 24, ReconstructConfig().padding).cell * 1000

@@ -10,14 +10,12 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+import igl
 import numpy as np
-import trimesh
-from scipy.spatial import cKDTree
 
 from datagen.subjects.load import discover, load_subject
 
 FAR_M = 0.05
-BODY_SAMPLES = 300_000  # ~1.7 cm^2 of body per sample at 1.8 m stature: sub-millimetre distance error
 
 
 @dataclass(frozen=True)
@@ -27,11 +25,13 @@ class Looseness:
 
 
 def scan_to_body_distance(scan_vertices: np.ndarray, body_vertices: np.ndarray, body_faces: np.ndarray) -> np.ndarray:
-    """Distance (m) from each scan vertex to the nearest of a dense, fixed-seed sample of the body surface."""
-    body = trimesh.Trimesh(np.asarray(body_vertices, dtype=np.float64), np.asarray(body_faces), process=False)
-    points, _ = trimesh.sample.sample_surface(body, BODY_SAMPLES, seed=0)
-    distance, _ = cKDTree(np.concatenate([points, body.vertices])).query(scan_vertices)
-    return distance
+    """Exact distance (m) from each scan vertex to the body fit's surface (libigl point-to-mesh, as fit_agreement)."""
+    squared, _, _ = igl.point_mesh_squared_distance(
+        np.ascontiguousarray(scan_vertices, dtype=np.float64),
+        np.ascontiguousarray(body_vertices, dtype=np.float64),
+        np.ascontiguousarray(body_faces, dtype=np.int64),
+    )
+    return np.sqrt(squared)
 
 
 def looseness(folder: Path) -> Looseness:

@@ -6,7 +6,8 @@
 - The camera convention: `Camera`, `framing_half_height` (docs/conventions.md).
 - Body features and surface sampling: `body_features`, `sample_surface`, `face_areas_and_normals`,
   `vertex_normals`; meshes: `read_mesh_geometry`; body fits: `BodyFit`.
-- Self-calibration of cameras and body fit from views: `SelfCalibSettings`, `selfcalibrate`, `write_cameras`.
+- Self-calibration of cameras and body fit from views: `SelfCalibSettings`, `SelfCalibResult`,
+  `loose_clothing_settings`, `selfcalibrate`, `write_cameras`.
 - Crash-safe outputs: `atomic_file`, `atomic_write_bytes`, `check_output_folder`; `progress_bar`.
 - Configs: `parse_dataclass`, `read_toml`; errors: `DatagenError`, `InputError`, `ConfigError`, `OutputError`.
 - Command lines: `fail`, `run_app`, `version_option`, `parse_numbers` (one error line, one --version).
@@ -29,7 +30,13 @@ from datagen.core.errors import ConfigError, DatagenError, InputError, OutputErr
 from datagen.core.progress_bar import progress_bar
 
 if TYPE_CHECKING:  # imported on first use (see __getattr__)
-    from datagen.fit.selfcalib import SelfCalibSettings, selfcalibrate, write_cameras
+    from datagen.fit.selfcalib import (
+        SelfCalibResult,
+        SelfCalibSettings,
+        loose_clothing_settings,
+        selfcalibrate,
+        write_cameras,
+    )
     from datagen.sample.body_features import body_features
     from datagen.sample.surface import face_areas_and_normals, sample_surface
     from datagen.shards.reader import ShardDataset
@@ -40,6 +47,7 @@ if TYPE_CHECKING:  # imported on first use (see __getattr__)
 
 _LAZY = {
     "BodyFit": "datagen.subjects.record",
+    "SelfCalibResult": "datagen.fit.selfcalib",
     "SelfCalibSettings": "datagen.fit.selfcalib",
     "ShardDataset": "datagen.shards.reader",
     "TorchShardDataset": "datagen.shards.torch_dataset",
@@ -47,6 +55,7 @@ _LAZY = {
     "collate_records": "datagen.shards.torch_dataset",
     "body_features": "datagen.sample.body_features",
     "face_areas_and_normals": "datagen.sample.surface",
+    "loose_clothing_settings": "datagen.fit.selfcalib",
     "read_mesh_geometry": "datagen.subjects.meshio",
     "sample_surface": "datagen.sample.surface",
     "selfcalibrate": "datagen.fit.selfcalib",
@@ -61,6 +70,7 @@ __all__ = [
     "DatagenError",
     "InputError",
     "OutputError",
+    "SelfCalibResult",
     "SelfCalibSettings",
     "ShardDataset",
     "TorchShardDataset",
@@ -73,6 +83,7 @@ __all__ = [
     "face_areas_and_normals",
     "fail",
     "framing_half_height",
+    "loose_clothing_settings",
     "parse_dataclass",
     "parse_numbers",
     "progress_bar",

@@ -11,6 +11,11 @@ noise); and on the first subject, masks of the body itself and (full run) clothe
 
     .venv/bin/python scripts/bench_align.py            # full: 4 subjects, default settings
     .venv/bin/python scripts/bench_align.py --quick    # about a minute: 1 subject, quick settings
+    .venv/bin/python scripts/bench_align.py --style loose [--settings loose]   # issue 14 item 4's protocol
+
+`--style loose`: `datagen synth --style loose` subjects and only the self-calibration protocol of the real suit
+scan (3 views at yaws 0/90/225, started 10-12 deg off in yaw and at the exact cameras; per subject the largest
+relative-yaw error, the largest |pitch| error and the IoU). `--settings loose`: `loose_clothing_settings()`.
 
 Timings on a shared machine are noisy: the load average is printed with them. The last line holds the figures.
 """
@@ -33,7 +38,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 from datagen.core.camera import Camera, framing_half_height  # noqa: E402
 from datagen.fit.align import AlignSettings, FitLevel, align_body, quick_settings  # noqa: E402
-from datagen.fit.selfcalib import SelfCalibSettings, selfcalibrate  # noqa: E402
+from datagen.fit.selfcalib import SelfCalibSettings, loose_clothing_settings, selfcalibrate  # noqa: E402
 from datagen.fit.silhouette import SilhouetteRenderer  # noqa: E402
 from datagen.sample.perturb import PerturbSettings, perturb_fit  # noqa: E402
 from datagen.subjects.anny_body import joint_index  # noqa: E402
@@ -148,6 +153,50 @@ def bench_selfcalib(
     return {"views": views, "keypoints": keypoints, "max_deg": float(err_after.max()), "seconds": seconds}
 
 
+LOOSE_YAWS = (0.0, 90.0, 225.0)  # issue 14 item 4's real suit scan: 3 views at these yaws
+
+
+def bench_selfcalib_loose(subject, settings: SelfCalibSettings, resolution: int, seed: int, offset: bool) -> dict:
+    """The issue's protocol: masks of the clothed scan from 3 views at yaws 0/90/225 (pitch 0, exact framing),
+    the exact body; every initial yaw 10-12 deg off (random sign) with `offset`, else the exact cameras.
+    Returns the largest relative-yaw error, the largest |pitch| error and the mean IoU before/after."""
+    rng = np.random.default_rng([seed, 225])
+    lo, hi = subject.scan.vertices.min(0), subject.scan.vertices.max(0)
+    half = framing_half_height(float(np.max(hi - lo)), 0.8)
+    truth = [Camera(resolution, resolution, yaw_deg=y, half_height=half, target=tuple((lo + hi) / 2)) for y in LOOSE_YAWS]
+    scan_renderer = SilhouetteRenderer(subject.scan.faces, truth, spp=16)
+    masks = [scan_renderer.render(subject.scan.vertices, k, seed=seed) for k in range(len(truth))]
+    turns = rng.uniform(10, 12, len(truth)) * rng.choice([-1.0, 1.0], len(truth))
+    start = [replace(c, yaw_deg=c.yaw_deg + float(d)) for c, d in zip(truth, turns, strict=True)] if offset else truth
+    t0 = time.perf_counter()
+    result = selfcalibrate(masks, start, subject.body, settings)
+    row = {
+        "id": subject.id,
+        "start": "10-12 deg off" if offset else "exact",
+        "yaw_before": float(relative_yaw_errors(start, truth).max()),
+        "yaw_deg": float(relative_yaw_errors(result.cameras, truth).max()),
+        "pitch_deg": float(max(abs(c.pitch_deg - t.pitch_deg) for c, t in zip(result.cameras, truth, strict=True))),
+        "iou": (float(np.mean(result.iou_before)), float(np.mean(result.iou_after))),
+        "seconds": time.perf_counter() - t0,
+    }
+    print(f"  {row['id']}, start {row['start']}: relative yaw error {row['yaw_before']:.2f} -> {row['yaw_deg']:.2f} deg "
+          f"(max), |pitch| {row['pitch_deg']:.2f} deg (max; yaws {[round(c.yaw_deg, 2) for c in result.cameras]}, "
+          f"pitches {[round(c.pitch_deg, 2) for c in result.cameras]}), IoU {row['iou'][0]:.3f} -> {row['iou'][1]:.3f}, "
+          f"{row['seconds']:.1f} s", flush=True)  # fmt: skip
+    return row
+
+
+def loose_summary(rows: list[dict]) -> str:
+    """The loose protocol's last line: worst subject per start, against the issue's targets."""
+    parts, met = [], True
+    for start, yaw_limit in (("10-12 deg off", 2.0), ("exact", 1.0)):
+        group = [r for r in rows if r["start"] == start]
+        yaw, pitch = max(r["yaw_deg"] for r in group), max(r["pitch_deg"] for r in group)
+        met &= yaw < yaw_limit and pitch < 1.0
+        parts.append(f"start {start}: worst relative yaw {yaw:.2f} deg, worst |pitch| {pitch:.2f} deg")
+    return "; ".join(parts) + f"; targets (<2 deg / <1 deg from the truth, |pitch| <1 deg): {'met' if met else 'NOT met'}"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="one subject, quick settings (about a minute)")
@@ -156,27 +205,45 @@ def main() -> None:
     )
     parser.add_argument("--no-pose", action="store_true", help="rigid perturbation only, no pose fitting")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--style", choices=("default", "loose"), default="default",
+        help="loose: `datagen synth --style loose` subjects and only the issue's self-calibration protocol "
+        "(3 views at yaws 0/90/225, started 10-12 deg off and at the exact cameras)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--settings", choices=("default", "loose"), default="default",
+        help="self-calibration settings: SelfCalibSettings() or loose_clothing_settings()",
+    )  # fmt: skip
+    parser.add_argument(
+        "--selfcalib-only", action="store_true",
+        help="default style: no alignment and only the clothed-mask self-calibration rows",
+    )  # fmt: skip
     args = parser.parse_args()
     count = args.subjects or (1 if args.quick else 4)
     pose = not args.no_pose
     settings = replace(quick_settings() if args.quick else AlignSettings(), pose=pose)
-    calib = SelfCalibSettings(
+    calib = replace(
+        loose_clothing_settings() if args.settings == "loose" else SelfCalibSettings(),
         levels=(FitLevel(64, 2, 20, 1.0), FitLevel(128, 2, 10, 0.3))
         if args.quick
         else SelfCalibSettings().levels,
         eval_spp=8,
     )
     print(f"bench_align: {'quick' if args.quick else 'full'}, {count} subject(s), pose fit {'on' if pose else 'off'}, "
+          f"style {args.style}, self-calibration settings {args.settings}, "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start", flush=True)  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:
-        folders = synthesize_dataset(Path(tmp), count, args.seed, SynthOptions(texture_size=64))
+        folders = synthesize_dataset(Path(tmp), count, args.seed, SynthOptions(texture_size=64, style=args.style))
         subjects = [to_canonical(load_subject(f)) for f in folders]
+        if args.style == "loose":
+            main_loose(subjects, calib, 128 if args.quick else 256, args.seed)
+            return
         print(
             "alignment (perturbed: rotation <= 10 deg, translation <= 5 cm, scale <= 5%"
             + (", pose 0.05 rad on 12 joints)" if pose else ")"),
             flush=True,
         )
-        rows = bench_alignment(subjects, settings, pose, args.seed)
+        rows = [] if args.selfcalib_only else bench_alignment(subjects, settings, pose, args.seed)
         print(
             "self-calibration (the exact body, default settings with the clothing layer; initial yaws up to 10 deg off)",
             flush=True,
@@ -189,6 +256,8 @@ def main() -> None:
                     ("body masks", [body_only], False, calib)]  # fmt: skip
         if not args.quick:  # what the clothing layer is for: the naked body alone on clothed masks
             variants.append(("clothed masks, no clothing layer", subjects[:1], False, naked))
+        if args.selfcalib_only:
+            variants = variants[:1]
         yaw = {}
         for name, group, kp, how in variants:
             print(f" {name}:", flush=True)
@@ -198,6 +267,11 @@ def main() -> None:
                 print(f"  worst of {len(group)} subjects: {yaw[name][0]:.2f} / {yaw[name][1]:.2f} deg (3 / 4 views); "
                       f"median {np.median(np.asarray(errors)[:, 0]):.2f} / {np.median(np.asarray(errors)[:, 1]):.2f}",
                       flush=True)  # fmt: skip
+    if not rows:
+        print("bench_align selfcalib-only: relative yaw error "
+              + ", ".join(f"{name} {a:.2f}/{b:.2f} deg (3/4 views, worst subject)" for name, (a, b) in yaw.items())
+              + f"; load {os.getloadavg()[0]:.1f}")  # fmt: skip
+        return
     med = float(np.median([r["vertex_cm"] for r in rows]))
     secs = float(np.mean([r["seconds"] for r in rows]))
     cpu = float(np.mean([r["cpu_seconds"] for r in rows]))
@@ -212,6 +286,13 @@ def main() -> None:
         + ("met" if med < 1 and max(yaw["clothed masks"]) < 2 and secs < 60 else "NOT all met")
         + " (yaw judged on clothed masks without keypoints)"
     )
+
+
+def main_loose(subjects, calib: SelfCalibSettings, resolution: int, seed: int) -> None:
+    """`--style loose`: the issue's protocol on every subject, both starts, and its summary line."""
+    print(f"self-calibration on loose clothing (the exact body, 3 views at yaws {LOOSE_YAWS}, {resolution} px)", flush=True)
+    rows = [bench_selfcalib_loose(s, calib, resolution, seed, offset) for s in subjects for offset in (True, False)]
+    print(f"bench_align loose: {len(subjects)} subjects; {loose_summary(rows)}; load {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":

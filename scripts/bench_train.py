@@ -1,16 +1,21 @@
 #!/usr/bin/env python
-"""Does it learn? Synthetic subjects -> bake -> train `light` variants -> evaluate held-out subjects.
+"""Does it learn, and does SeSDF matter? Synthetic subjects -> bake -> train `light` variants over seeds ->
+evaluate held-out subjects with their exact and (optionally) perturbed fits.
 
-    HF_HUB_OFFLINE=1 .venv/bin/python scripts/bench_train.py [--train 24] [--test 6] [--epochs 30]
+    HF_HUB_OFFLINE=1 .venv/bin/python scripts/bench_train.py [--train 24] [--test 6] [--epochs 50]
+    HF_HUB_OFFLINE=1 .venv/bin/python scripts/bench_train.py --style loose --fits exact,perturbed \
+        --variants full,without_sesdf,without_encoding,2d_only --seeds 0,1,2      # the ablation (issue 14)
 
-Prints (and writes OUT/bench_train.md / .json):
-- records/s of the loader alone (one epoch, no model) against steps/s (and records/s) of the model alone
-  (forward + backward + Adam on one batch held in memory): the loader must not be the bottleneck;
-- per variant (full SeSDF, without SeSDF, 2D only): training time, last loss, and the eval table means
-  (single-view reconstructions from the views at 0, 45, ..., 315 degrees), and whether the paper's
-  ordering full < without SeSDF < 2D only holds for Chamfer and P2S.
-Synthesis and baking are skipped when already complete in OUT (both resume); training runs go to
-OUT/runs/VARIANT and are reused when finished (delete them to retrain).
+Prints (and writes OUT/bench_train{TAG}.md / .json):
+- records/s of the loader alone against steps/s of the model alone (`--rates`): the loader must not be the
+  bottleneck;
+- per body fit used at test time, one table: each variant's ICON Chamfer / P2S / normal error and G_s normal
+  consistency as mean +- std over the seeds (scripts/learning_table.py), the body fit alone scored through
+  the same extraction, and the extraction floor; then whether the paper's ordering full < without SeSDF <
+  2D only holds, a difference inside the spread counting as none.
+`--style loose` makes every subject with `datagen synth --style loose` (cloth far from the body). Synthesis
+and baking resume; runs go to OUT/runs/TAG{variant}_s{seed} and are reused when finished (delete to retrain);
+each evaluation's means are kept beside its run (eval_{fit}_r{grid}_yaws{...}/means.json) and reused too.
 """
 
 from __future__ import annotations
@@ -18,16 +23,25 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # learning_table
 
 VARIANTS = {
     "full": {},
     "without_sesdf": {"model": {"use_sesdf": False}},
     "without_encoding": {"model": {"distance_encoding": False}},
     "2d_only": {"model": {"use_3d": False}},
+    # The presets' occupancy prior off (docs/sesdf.md "Occupancy prior"): the form before issue 14.
+    "full_without_prior": {"model": {"occupancy_prior_m": 0.0}},
+    # The prior read from the SeSDF's evolved d instead of the body's d' (the default before the loose split).
+    "full_evolved_prior": {"model": {"occupancy_prior_from": "evolved"}},
+    "without_sesdf_without_prior": {"model": {"use_sesdf": False, "occupancy_prior_m": 0.0}},
 }
 
 RECIPE = """name = "bench-train-light"
@@ -43,11 +57,18 @@ surface_points = 5000
 occupancy_points = 5000
 sample_sets = {sets}
 """
+# One ICON-style perturbed copy of every fit (render_configs/loose_heldout.toml's noise): the perturbed rows.
+PERTURBED_COPY = """
+[perturb]
+enabled = true
+copies = 1
+"""
 
 
 def prepare_data(
-    out: Path, n_train: int, n_test: int, views: int, size: int, sets: int, workers: int, extra_recipe: str = ""
-):
+    out: Path, n_train: int, n_test: int, views: int, size: int, sets: int, workers: int, extra_recipe: str = "",
+    style: str = "default",
+):  # fmt: skip
     """Synthesise (or reuse) the subjects and bake train/test shards; `extra_recipe` is appended to the recipe."""
     from datagen.run.bake import bake
     from datagen.subjects.prepare import SubjectOptions
@@ -55,7 +76,7 @@ def prepare_data(
 
     t0 = time.perf_counter()
     folders = synthesize_dataset(
-        out / "subjects", n_train + n_test, seed=0, options=SynthOptions(texture_size=512)
+        out / "subjects", n_train + n_test, seed=0, options=SynthOptions(texture_size=512, style=style)
     )
     t_synth = time.perf_counter() - t0
     splits = {"train": folders[:n_train], "test": folders[n_train:]}
@@ -159,112 +180,160 @@ def paper_step(shards: Path, steps: int = 2) -> dict:
     return out
 
 
+def train_run(shards: Path, run: Path, name: str, seed: int, args) -> dict:
+    """Train one variant at one seed into `run` (reused when its done.json exists); its done record."""
+    from sesdf.config import load_config
+    from sesdf.train import train
+
+    overrides = {**VARIANTS[name], "train": {"seed": seed}}
+    if args.lr_step_epochs:
+        overrides["train"]["lr_step_epochs"] = args.lr_step_epochs
+    cfg = load_config("light", overrides=overrides)
+    if not (run / "done.json").is_file():
+        r = train(shards, run, cfg, steps=args.steps, epochs=None if args.steps else args.epochs,
+                  resume=(run / "config.toml").exists(), progress=False)  # fmt: skip
+        (run / "done.json").write_text(json.dumps({"step": r.step, "seconds": r.seconds, "losses": r.losses}))
+    return json.loads((run / "done.json").read_text())
+
+
+def eval_run(run: Path, test: Path, fit: str, args, yaws: tuple[float, ...]) -> dict:
+    """One run's evaluation means (model, body-only row, floor), reused from its means.json when present."""
+    from sesdf.evaluate import eval_settings, evaluate
+
+    ecfg, rcfg = eval_settings(run, resolution=args.eval_resolution, samples=args.eval_samples, yaws_deg=yaws,
+                               body_fit=fit, normal_image_size=args.normal_image_size)  # fmt: skip
+    out = run / f"eval_{fit}_r{rcfg.resolution}_yaws{'-'.join(f'{y:g}' for y in yaws)}"
+    cached = out / "means.json"
+    if cached.is_file():
+        return json.loads(cached.read_text())
+    t0 = time.perf_counter()
+    report = evaluate(run, test, out, ecfg, rcfg)
+    means = {"model": report.mean(), "body": report.body_mean(), "floor_mm": float(np.mean(report.floor_mm)),
+             "empty": sum(r.empty for r in report.rows), "eval_s": time.perf_counter() - t0,
+             "resolution": rcfg.resolution}  # fmt: skip
+    cached.write_text(json.dumps(means, indent=1))
+    return means
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", type=Path, default=Path("out/bench_train"))
+    ap.add_argument("--out", type=Path, default=None, help="default out/bench_train (out/bench_train_loose)")
+    ap.add_argument("--style", default="default", choices=("default", "loose"), help="the synthetic outfits")
     ap.add_argument("--train", type=int, default=24)
     ap.add_argument("--test", type=int, default=6)
     ap.add_argument("--views", type=int, default=40, help="rendered views per subject (40 = 9 degrees apart)")
     ap.add_argument("--size", type=int, default=128)
     ap.add_argument("--sets", type=int, default=2, help="sample sets per subject")
-    ap.add_argument("--epochs", type=int, default=30)
+    ap.add_argument("--epochs", type=int, default=50)
     ap.add_argument("--steps", type=int, default=None, help="train this many steps instead of --epochs")
     ap.add_argument("--variants", default="full,without_sesdf,2d_only")
-    ap.add_argument("--eval-resolution", type=int, default=48)
+    ap.add_argument("--seeds", default="0,1,2", help="train.seed values: every cell is mean +- std over them")
+    ap.add_argument(
+        "--fits", default="exact", help="test-time body fits: exact and/or perturbed (ICON's noise)"
+    )
+    ap.add_argument("--eval-resolution", type=int, default=None, help="default: the preset's (light: 128)")
     ap.add_argument("--eval-samples", type=int, default=5000)
     ap.add_argument("--yaws", default="0,45,90,135,180,225,270,315")
+    ap.add_argument("--normal-image-size", type=int, default=None, help="ICON normal images (default: 512)")
     ap.add_argument("--bake-workers", type=int, default=2)
+    ap.add_argument(
+        "--report-only", action="store_true", help="tabulate the finished runs only (train nothing)"
+    )
+    ap.add_argument("--rates", action="store_true", help="also time the loader alone against the model alone")
     ap.add_argument("--paper-step", action="store_true", help="only time the paper preset (batch 1) and exit")
     ap.add_argument("--lr-step-epochs", type=int, default=None, help="override train.lr_step_epochs")
     ap.add_argument(
-        "--tag", default="", help="runs go to OUT/runs/TAG<variant> (keeps other schedules' runs)"
+        "--tag", default="", help="runs go to OUT/runs/TAG<variant>_s<seed> (keeps other schedules' runs)"
     )
     args = ap.parse_args()
+    out = args.out or Path("out/bench_train" if args.style == "default" else "out/bench_train_loose")
 
     import torch
 
     from sesdf.config import load_config
-    from sesdf.evaluate import eval_settings, evaluate
     from sesdf.model import SeSDFNet, count_parameters
-    from sesdf.train import train
 
-    args.out.mkdir(parents=True, exist_ok=True)
-    shards, prep = prepare_data(
-        args.out, args.train, args.test, args.views, args.size, args.sets, args.bake_workers
-    )
+    out.mkdir(parents=True, exist_ok=True)
+    fits = tuple(args.fits.split(","))
+    extra = PERTURBED_COPY if "perturbed" in fits else ""
+    shards, prep = prepare_data(out, args.train, args.test, args.views, args.size, args.sets, args.bake_workers,
+                                extra, style=args.style)  # fmt: skip
     if args.paper_step:
         print(
             f"paper preset, batch 1, 5,000 + 5,000 points, 512x512 input: {json.dumps(paper_step(shards['train']))}"
         )
         return
-    print(f"data: {args.train} train + {args.test} test subjects, {args.views} views at {args.size}px, "
-          f"synth {prep['synth_s']:.0f} s, bake {prep['bake_s']:.0f} s (skipped when already done)")  # fmt: skip
-    base = load_config("light")
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, cpu count {os.cpu_count()}")
-    rec_s, startup = loader_rate(shards["train"], base)
-    steps_s, model_rec_s = model_rate(shards["train"], base)
-    print(f"loader alone: {rec_s:.1f} records/s ({base.data.workers} worker(s), {startup:.1f} s to the first batch); "
-          f"model alone (full, light): "
-          f"{steps_s:.2f} steps/s = {model_rec_s:.1f} records/s (batch {base.data.batch_size})")  # fmt: skip
-    results = {"prep": prep, "loader_records_per_s": rec_s, "loader_startup_s": startup, "model_steps_per_s": steps_s,
-               "model_records_per_s": model_rec_s, "variants": {}}  # fmt: skip
+    print(f"data: {args.train} train + {args.test} test {args.style} subjects, {args.views} views at {args.size}px, "
+          f"synth {prep['synth_s']:.0f} s, bake {prep['bake_s']:.0f} s (skipped when already done); "
+          f"torch {torch.__version__}, {torch.get_num_threads()} threads", flush=True)  # fmt: skip
+    results: dict = {"prep": prep, "args": {k: str(v) for k, v in vars(args).items()}, "runs": {}}
+    if args.rates:
+        base = load_config("light")
+        rec_s, startup = loader_rate(shards["train"], base)
+        steps_s, model_rec_s = model_rate(shards["train"], base)
+        results |= {"loader_records_per_s": rec_s, "loader_startup_s": startup, "model_steps_per_s": steps_s,
+                    "model_records_per_s": model_rec_s}  # fmt: skip
+        print(f"loader alone: {rec_s:.1f} records/s ({startup:.1f} s to the first batch); model alone (full, "
+              f"light): {steps_s:.2f} steps/s = {model_rec_s:.1f} records/s", flush=True)  # fmt: skip
     yaws = tuple(float(y) for y in args.yaws.split(","))
-    for name in args.variants.split(","):
-        overrides = dict(VARIANTS[name])
-        if args.lr_step_epochs:
-            overrides["train"] = {"lr_step_epochs": args.lr_step_epochs}
-        cfg = load_config("light", overrides=overrides)
-        run = args.out / "runs" / f"{args.tag}{name}"
-        t0 = time.perf_counter()
-        done = (run / "done.json").is_file()
-        if not done:
-            r = train(shards["train"], run, cfg, steps=args.steps, epochs=None if args.steps else args.epochs,
-                      resume=(run / "config.toml").exists(), progress=False)  # fmt: skip
-            (run / "done.json").write_text(
-                json.dumps({"step": r.step, "seconds": r.seconds, "losses": r.losses})
-            )
-        info = json.loads((run / "done.json").read_text())
-        t_train = info["seconds"]
-        ecfg, rcfg = eval_settings(
-            run, resolution=args.eval_resolution, samples=args.eval_samples, yaws_deg=yaws
-        )
-        t0 = time.perf_counter()
-        report = evaluate(run, shards["test"], run / "eval", ecfg, rcfg)
-        t_eval = time.perf_counter() - t0
-        m = report.mean()
-        empty = sum(r.empty for r in report.rows)
-        results["variants"][name] = {"params": count_parameters(SeSDFNet(cfg.model)), "steps": info["step"],
-                                     "train_s": t_train, "eval_s": t_eval, "last_loss": info["losses"].get("total"),
-                                     "empty": empty, **m}  # fmt: skip
-        print(f"{name}: {info['step']} steps in {t_train:.0f} s; eval {t_eval:.0f} s; Chamfer {m['chamfer_cm']:.3f} "
-              f"P2S {m['p2s_cm']:.3f} NC {m['normal_consistency']:.3f} ({empty} empty reconstructions)")  # fmt: skip
-    lines = [
-        f"`light` preset, {args.train} train / {args.test} held-out synthetic subjects, {args.views} views "
-        f"at {args.size}px; eval: single view from each of {len(yaws)} yaws, grid {args.eval_resolution}, "
-        f"{args.eval_samples} samples; Chamfer / P2S in cm.",
-        "",
-        "| variant | params | steps | train (s) | eval (s) | last loss | Chamfer | P2S | NC | empty |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
-    ]
-    for name, v in results["variants"].items():
-        lines.append(f"| {name} | {v['params']:,d} | {v['steps']} | {v['train_s']:.0f} | {v['eval_s']:.0f} | "
-                     f"{v['last_loss']:.4f} | {v['chamfer_cm']:.3f} | {v['p2s_cm']:.3f} | "
-                     f"{v['normal_consistency']:.3f} | {v['empty']} |")  # fmt: skip
-    v = results["variants"]
-    if {"full", "without_sesdf", "2d_only"} <= set(v):
-        for k in ("chamfer_cm", "p2s_cm"):
-            holds = v["full"][k] < v["without_sesdf"][k] < v["2d_only"][k]
-            lines.append("")
-            lines.append(
-                f"paper ordering full < without SeSDF < 2D only on {k}: {'holds' if holds else 'does NOT hold'}"
-            )
-    lines.append("")
-    lines.append(f"loader alone {rec_s:.1f} records/s ({startup:.1f} s start-up) vs model alone "
-                 f"{model_rec_s:.1f} records/s ({steps_s:.2f} steps/s); load average {os.getloadavg()[0]:.1f}")  # fmt: skip
-    text = "\n".join(lines)
+    seeds = [int(s) for s in args.seeds.split(",")]
+    variants = args.variants.split(",")
+    for name in variants:  # in the order given: put the comparison that matters first
+        for seed in seeds:
+            run = out / "runs" / f"{args.tag}{name}_s{seed}"
+            if args.report_only and not (run / "done.json").is_file():
+                continue
+            info = train_run(shards["train"], run, name, seed, args)
+            params = count_parameters(SeSDFNet(load_config("light", overrides=VARIANTS[name]).model))
+            entry = {"steps": info["step"], "train_s": info["seconds"], "last_loss": info["losses"].get("total"),
+                     "params": params}  # fmt: skip
+            for fit in fits:
+                if fit != "exact" and name == "2d_only" and "exact" in entry:
+                    entry[fit] = entry["exact"]  # 2D only reads no body: the fit changes only the grid's box
+                    continue
+                entry[fit] = eval_run(run, shards["test"], fit, args, yaws)
+                m = entry[fit]["model"]
+                print(f"{name} seed {seed} ({info['step']} steps, {info['seconds']:.0f} s), {fit} fits: Chamfer "
+                      f"{m['icon_chamfer_cm']:.3f} P2S {m['icon_p2s_cm']:.3f} normal err "
+                      f"{m['icon_normal_error']:.4f} (eval {entry[fit]['eval_s']:.0f} s)", flush=True)  # fmt: skip
+            results["runs"][f"{name}_s{seed}"] = entry
+    text = "\n".join(report_lines(results["runs"], variants, seeds, fits, args, yaws))
     print(text)
-    (args.out / f"bench_train{args.tag}.md").write_text(text + "\n")
-    (args.out / f"bench_train{args.tag}.json").write_text(json.dumps(results, indent=1))
+    (out / f"bench_train{args.tag}.md").write_text(text + "\n")
+    (out / f"bench_train{args.tag}.json").write_text(json.dumps(results, indent=1))
+
+
+def report_lines(
+    runs: dict, variants: list[str], seeds: list[int], fits: tuple[str, ...], args, yaws
+) -> list[str]:
+    """One table per test-time fit, each with the body-only row, the floor and the ordering verdicts."""
+    from learning_table import body_stats, markdown_table, ordering_lines, seed_stats
+
+    done = {v: [s for s in seeds if f"{v}_s{s}" in runs] for v in variants}
+    variants = [v for v in variants if done[v]]
+    first = runs[f"{variants[0]}_s{done[variants[0]][0]}"]
+    lines = [
+        f"`light` preset, {args.train} train / {args.test} held-out {args.style} synthetic subjects, "
+        f"{first['steps']} steps; eval: single views from {len(yaws)} yaws ({args.yaws}), grid "
+        f"{first[fits[0]]['resolution']} (coarse to fine), ICON columns against the scan; mean ± std over "
+        f"seeds {args.seeds}; normal images at {args.normal_image_size or 512} px."
+    ]
+    if "2d_only" in variants and len(fits) > 1:
+        lines.append("2D only reads no body: its rows for other fits repeat its exact-fit evaluation.")
+    for fit in fits:
+        stats = {v: seed_stats([runs[f"{v}_s{s}"][fit]["model"] for s in done[v]]) for v in variants}
+        body = first[fit]["body"]
+        lines += ["", f"Test-time body fit: **{fit}**", ""]
+        lines += markdown_table([(v, stats[v], len(done[v])) for v in variants], body, first[fit]["floor_mm"])
+        stats["body fit only"] = body_stats(body)
+        lines += [""]
+        lines += ordering_lines(
+            stats, ["full", "without_sesdf", "2d_only"], ("icon_chamfer_cm", "icon_p2s_cm")
+        )
+        for v in variants:  # does each variant beat its own input?
+            lines += ordering_lines({v: stats[v], "body fit only": stats["body fit only"]}, [v, "body fit only"],
+                                    ("icon_chamfer_cm", "icon_p2s_cm", "icon_normal_error"))  # fmt: skip
+    return lines
 
 
 if __name__ == "__main__":

@@ -11,7 +11,14 @@ from typing import Annotated, Literal
 import typer
 
 from datagen.api import DatagenError, check_output_folder, fail, parse_numbers, run_app, version_option
-from sesdf.config import DEFAULT_PRESET, EVAL_BODY_FITS, EVAL_MODES, PRESETS
+from sesdf.config import (
+    DEFAULT_PRESET,
+    EVAL_BODY_FITS,
+    EVAL_CAMERAS,
+    EVAL_MODES,
+    PRESETS,
+    SELFCALIB_SETTINGS,
+)
 
 app = typer.Typer(
     add_completion=False,
@@ -191,6 +198,30 @@ def eval_command(
             help="exact: condition on the exact fit; perturbed: on perturbed copy 0 (shards baked with [perturb]).",
         ),
     ] = None,
+    cameras: Annotated[
+        Literal[EVAL_CAMERAS] | None,
+        typer.Option(
+            "--cameras",
+            help="given: the shards' true cameras; selfcalibrated (with --mode fused): recover them from the "
+            "masks, every view started --initial-yaw-error off, and report their errors.",
+        ),
+    ] = None,
+    initial_yaw_error: Annotated[
+        str | None,
+        typer.Option(
+            "--initial-yaw-error",
+            help="With --cameras selfcalibrated: LOW,HIGH degrees each view's starting yaw is off, random sign "
+            "(default 10,12; 0,0 starts at the truth).",
+        ),
+    ] = None,
+    selfcalib: Annotated[
+        Literal[SELFCALIB_SETTINGS] | None,
+        typer.Option(
+            "--selfcalib",
+            help="Self-calibration settings: default | loose (clothes far from the body) | quick (one 64 px "
+            "level).",
+        ),
+    ] = None,
 ) -> None:
     """Reconstruct every test subject; print ICON's Chamfer / P2S (cm) and normal error against the scan, the
     G_s columns of earlier tables, and the body fit alone as a row, per subject and mean."""
@@ -204,6 +235,11 @@ def eval_command(
             samples=samples,
             resolution=resolution,
             body_fit=body_fit,
+            cameras=cameras,
+            initial_yaw_error_deg=None
+            if initial_yaw_error is None
+            else parse_numbers(initial_yaw_error, "--initial-yaw-error"),
+            selfcalib=selfcalib,
         )
 
         def progress(r) -> None:

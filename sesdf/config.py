@@ -20,10 +20,15 @@ PRESET_DIR = Path(__file__).parent / "configs"
 PRESETS = ("tiny", "light", "paper")
 DEFAULT_PRESET = "tiny"
 EVAL_MODES = ("single", "fused")  # each view alone, averaged | all views at once
+RECONSTRUCT_NORMALS = ("gradient", "faces")  # the field's gradient | the marching-cubes faces'
 FUSIONS = ("occlusion", "mean", "visibility", "normal")
 # Which body fit an example conditions on: the exact fit, a random perturbed copy ([perturb] bakes), or either.
 BODY_FITS = ("exact", "perturbed", "mixed")
 EVAL_BODY_FITS = ("exact", "perturbed")  # perturbed = copy 0: robustness to an imperfect test-time fit
+# The shard's true cameras, or each fused group's cameras recovered from its masks (sesdf/selfcalib_eval.py).
+EVAL_CAMERAS = ("given", "selfcalibrated")
+# datagen's defaults | its loose-clothing settings | the defaults' first 64 px level (tests, quick looks)
+SELFCALIB_SETTINGS = ("default", "loose", "quick")
 
 
 @dataclass(frozen=True)
@@ -50,6 +55,13 @@ class ModelConfig:
     # Implicit heads.
     use_sesdf: bool = True  # false: the "without SeSDF" ablation (f_o uses the body's d', n' directly)
     sdf_residual: bool = True  # f_sd predicts d = d' + delta, n = n' + delta ("evolves" the body SDF)
+    # Occupancy logits = f_o(...) - d / this (metres; 0 = off, f_o alone): f_o starts at zero, so an untrained
+    # model already reconstructs the (evolved) SDF's zero level and training refines it. Off by default so a
+    # checkpoint written before the option keeps its meaning; the presets turn it on.
+    occupancy_prior_m: float = 0.0
+    # Which SDF the prior reads: body (the fit's d', default: measured better on the loose split, the SeSDF
+    # module's d still feeds f_o through D(d) as in the paper) | evolved (the SeSDF's d; d' without SeSDF).
+    occupancy_prior_from: str = "body"
     distance_encoding: bool = True  # false: D(d) = d (the "without distance encoding" ablation)
     encoding_levels: int = 5  # L: D(d) has 1 + 2 (L + 1) dims (13 for L = 5)
     mlp_sdf: tuple[int, ...] = (1024, 512, 256, 128)
@@ -83,6 +95,10 @@ class ModelConfig:
             return "fusion", f"must be one of {', '.join(FUSIONS)}"
         if self.fusion_eps <= 0:
             return "fusion_eps", "must be > 0"
+        if self.occupancy_prior_m < 0:
+            return "occupancy_prior_m", "must be >= 0 (0 = off)"
+        if self.occupancy_prior_from not in ("evolved", "body"):
+            return "occupancy_prior_from", f"must be evolved or body, got {self.occupancy_prior_from!r}"
         return None
 
 
@@ -198,6 +214,9 @@ class ReconstructConfig:
     chunk: int = 65536  # grid points evaluated at once (bounds memory)
     threshold: float = 0.5  # occupancy iso-level
     largest_component: bool = True  # keep only the largest connected piece (ICON's cleaning; drops floaters)
+    # Vertex normals of the reconstruction: "gradient" (the field's, central differences half a cell either
+    # side; saved as the OBJ's vn and scored) or "faces" (none: the mesh's own, from its faces).
+    normals: str = "gradient"
 
     def validate(self) -> tuple[str, str] | None:
         if not 8 <= self.resolution <= 1024:
@@ -210,6 +229,8 @@ class ReconstructConfig:
             return "chunk", "must be at least 1"
         if not 0 < self.threshold < 1:
             return "threshold", "must be in (0, 1)"
+        if self.normals not in RECONSTRUCT_NORMALS:
+            return "normals", f"must be one of {', '.join(RECONSTRUCT_NORMALS)}, got {self.normals!r}"
         return None
 
 
@@ -221,10 +242,24 @@ class EvalConfig:
     seed: int = 0
     body_fit: str = "exact"  # exact | perturbed (the shard's perturbed copy 0 replaces the exact fit)
     normal_image_size: int = 512  # ICON's normal-error renders (ICON: 512 px)
+    cameras: str = "given"  # given | selfcalibrated (fused mode: recovered from the masks, started off)
+    # selfcalibrated: every view's starting yaw is this many degrees off (uniform in [low, high], random sign,
+    # drawn from eval.seed and the subject); [0, 0] starts at the true cameras.
+    initial_yaw_error_deg: tuple[float, float] = (10.0, 12.0)
+    selfcalib: str = "default"  # default | loose | quick (SELFCALIB_SETTINGS)
 
     def validate(self) -> tuple[str, str] | None:
         if self.normal_image_size < 16:
             return "normal_image_size", "must be at least 16 pixels"
+        if self.cameras not in EVAL_CAMERAS:
+            return "cameras", f"must be one of {', '.join(EVAL_CAMERAS)}, got {self.cameras!r}"
+        if self.cameras == "selfcalibrated" and (self.mode != "fused" or len(self.yaws_deg) < 2):
+            return "cameras", "selfcalibrated needs mode = fused and at least 2 yaws (its errors are relative yaws)"
+        low, high = self.initial_yaw_error_deg
+        if not 0 <= low <= high <= 45:
+            return "initial_yaw_error_deg", "must be [low, high] with 0 <= low <= high <= 45 degrees"
+        if self.selfcalib not in SELFCALIB_SETTINGS:
+            return "selfcalib", f"must be one of {', '.join(SELFCALIB_SETTINGS)}, got {self.selfcalib!r}"
         if not self.yaws_deg:
             return "yaws_deg", "must list at least one yaw"
         if self.mode not in EVAL_MODES:

@@ -3,7 +3,9 @@
 Views: the shard views nearest the yaws 0, 45, ..., 315 (the paper's protocol). Mode "single" reconstructs
 from each view alone and averages a subject's scores over its views (single-view results); mode "fused"
 reconstructs once from all of them (multi-view). Body: the exact fit, or with `eval.body_fit =
-"perturbed"` the shard's perturbed copy 0 (robustness to an imperfect test-time fit).
+"perturbed"` the shard's perturbed copy 0 (robustness to an imperfect test-time fit). Cameras: the shard's
+true ones, or with `eval.cameras = "selfcalibrated"` (fused mode) each subject's recovered from its masks,
+started off the truth, their errors in a table of their own (sesdf/selfcalib_eval.py).
 
 Two sets of columns (sesdf/metrics.py for the definitions): ICON's protocol against the scan mesh from the
 shards (Chamfer, P2S, 4-view normal-image error), and, for continuity with earlier tables, the G_s columns
@@ -42,19 +44,30 @@ from sesdf.metrics import (
 from sesdf.normal_images import ICON_SIZE
 from sesdf.reconstruct import (
     BodyGridFeatures,
-    body_only_mesh,
+    body_only,
     load_model,
     prepare_views,
+    reconstruct,
     reconstruct_grid,
-    reconstruct_mesh,
     refine_step,
     save_mesh,
+)
+from sesdf.selfcalib_eval import (
+    GroupCalibration,
+    calibrate_group,
+    calibration_key,
+    calibration_lines,
+    calibration_summary,
 )
 
 GS_METRICS = ("chamfer_cm", "p2s_cm", "normal_consistency")  # against the G_s samples (earlier tables)
 ICON_METRICS = ("icon_chamfer_cm", "icon_p2s_cm", "icon_normal_error")  # ICON's protocol against the scan
 METRICS = ICON_METRICS + GS_METRICS
 BODY_ROW = "body fit only"
+NORMALS_NOTE = {  # reconstruct.normals, as the table's header says it
+    "gradient": "the field's gradient at the vertices (the body-only row: its SDF's)",
+    "faces": "the meshes' own, from their faces",
+}
 # The body-only row's random stream: no view has this yaw (x 1000) in the model rows' seeds.
 BODY_SEED = 360_000
 
@@ -71,6 +84,7 @@ class SubjectScore:
     icon_p2s_cm: float = float("nan")
     icon_normal_error: float = float("nan")
     truth: str = "scan"  # ICON columns against "scan", or "samples" (G_s fallback: shard without the scan)
+    calibration: GroupCalibration | None = None  # eval.cameras = "selfcalibrated": the recovered cameras
 
 
 @dataclass
@@ -82,6 +96,10 @@ class EvalReport:
 
     def mean(self) -> dict[str, float]:
         return _means(self.rows)
+
+    def calibration_mean(self) -> dict[str, float]:
+        """Self-calibrated cameras' errors (sesdf/selfcalib_eval.py), means and worst; {} with given cameras."""
+        return calibration_summary([r.calibration for r in self.rows if r.calibration is not None])
 
     def body_mean(self) -> dict[str, float]:
         return _means(self.body_rows)
@@ -110,7 +128,8 @@ class EvalReport:
             "(gt->pred + pred->gt) / 2 and P2S = gt -> pred, mean point-to-surface distances in cm of "
             f"{s.get('icon_samples')} samples; normal error = ICON's 4-view normal-image error "
             f"({s.get('normal_image_size')} px; 0 is best). G_s columns (earlier tables): the same distances "
-            "against the G_s sample cloud, NC = normal consistency (mean |cos|, both directions; 1 is best).",
+            "against the G_s sample cloud, NC = normal consistency (mean |cos|, both directions; 1 is best). "
+            f"Normals scored: {NORMALS_NOTE.get(s.get('normals', 'faces'), s.get('normals'))}.",
         ]
         if any(r.truth != "scan" for r in self.rows):
             lines.append("* these shards hold no scan: ICON Chamfer / P2S fall back to the G_s cloud.")
@@ -132,6 +151,7 @@ class EvalReport:
             lines.append(f"| {label}{note} | | {_cells(self.body_mean(), _truth(self.body_rows))} |")
         if self.floor_mm:
             lines += ["", floor_line(float(np.mean(self.floor_mm)), s)]
+        lines += calibration_lines([(r.subject, r.calibration) for r in self.rows if r.calibration], s)
         return "\n".join(lines) + "\n"
 
 
@@ -226,15 +246,16 @@ def eval_body_vertices(rec, body_fit: str) -> np.ndarray:
 
 def score_mesh(
     vertices: np.ndarray, faces: np.ndarray, truth: SurfaceTruth, scan: ScanTruth | None, samples: int,
-    rng: np.random.Generator, normal_image_size: int = ICON_SIZE,
+    rng: np.random.Generator, normal_image_size: int = ICON_SIZE, normals: np.ndarray | None = None,
 ) -> dict[str, float]:  # fmt: skip
-    """Every column of the table for one mesh. The G_s columns draw from `rng` first, as they always did, so
-    their values match earlier tables; the ICON columns continue the same stream."""
-    m = mesh_metrics(vertices, faces, truth, samples, rng)
+    """Every column of the table for one mesh (its vertex `normals` where given, else its faces'). The G_s
+    columns draw from `rng` first, as they always did, so their values match earlier tables; the ICON
+    columns continue the same stream."""
+    m = mesh_metrics(vertices, faces, truth, samples, rng, normals)
     if scan is None:
         icon = {"chamfer_cm": m["chamfer_cm"], "p2s_cm": m["p2s_cm"], "normal_error": float("nan")}
     else:
-        icon = icon_metrics(vertices, faces, scan, rng, size=normal_image_size)
+        icon = icon_metrics(vertices, faces, scan, rng, size=normal_image_size, normals=normals)
     return {**{k: m[k] for k in GS_METRICS}, **{f"icon_{k}": v for k, v in icon.items()}}
 
 
@@ -252,6 +273,7 @@ def evaluate(
     subjects: list[str] | None = None,
     save_meshes: bool = False,
     on_subject: Callable[[SubjectScore], None] | None = None,
+    calibrations: dict | None = None,
 ) -> EvalReport:
     model, cfg = load_model(ckpt)
     ecfg, rcfg = eval_cfg or cfg.eval, recon_cfg or cfg.reconstruct
@@ -271,21 +293,28 @@ def evaluate(
         grid = reconstruct_grid(body_v, rcfg)
         feats = BodyGridFeatures(body_v.astype(np.float64), rec.body_faces, grid, rcfg.chunk)
         groups = [[v] for v in views] if ecfg.mode == "single" else [views]
-        scores, empty = [], 0
+        scores, empty, calib = [], 0, None
         for group in groups:
-            inputs = prepare_views([(v.rgb, v.mask, v.camera) for v in group], cfg.model.image_size)
-            verts, faces = reconstruct_mesh(model, inputs, feats, rcfg)
+            cams = [v.camera for v in group]
+            if ecfg.cameras == "selfcalibrated":  # validated: fused, so one group
+                calib = _calibration(calibrations, shards, sid, group, body_v, rec.body_faces, ecfg, out_dir)
+                cams = calib.cameras
+            inputs = prepare_views([(v.rgb, v.mask, c) for v, c in zip(group, cams, strict=True)],
+                                   cfg.model.image_size)  # fmt: skip
+            verts, faces, normals = reconstruct(model, inputs, feats, rcfg)
             rng = np.random.default_rng([ecfg.seed, *[int(round(v.yaw_deg * 1000)) for v in group]])
-            scores.append(score_mesh(verts, faces, truth, scan, ecfg.samples, rng, ecfg.normal_image_size))
+            scores.append(score_mesh(verts, faces, truth, scan, ecfg.samples, rng, ecfg.normal_image_size,
+                                     normals))  # fmt: skip
             empty += int(len(faces) == 0)
             if save_meshes and out_dir is not None and len(faces):
                 tag = "_".join(f"{v.yaw_deg:g}" for v in group)
-                save_mesh(Path(out_dir) / "meshes" / f"{sid}_yaw{tag}.obj", verts, faces)
+                save_mesh(Path(out_dir) / "meshes" / f"{sid}_yaw{tag}.obj", verts, faces, normals)
         row = _subject_row(sid, [float(v.yaw_deg) for v in views], scores, empty, kind)
+        row.calibration = calib
         rows.append(row)
-        bv, bf = body_only_mesh(feats, rcfg)
+        bv, bf, bn = body_only(feats, rcfg)
         body = score_mesh(bv, bf, truth, scan, ecfg.samples, np.random.default_rng([ecfg.seed, BODY_SEED]),
-                          ecfg.normal_image_size)  # fmt: skip
+                          ecfg.normal_image_size, bn)  # fmt: skip
         body_rows.append(_subject_row(sid, [], [body], int(len(bf) == 0), kind))
         floors.append(extraction_floor_mm(bv, bf, body_v, rec.body_faces, ecfg.samples,
                                           np.random.default_rng([ecfg.seed, BODY_SEED, 1])))  # fmt: skip
@@ -298,6 +327,10 @@ def evaluate(
         "samples": ecfg.samples,
         "yaws": list(ecfg.yaws_deg),
         "body_fit": ecfg.body_fit,
+        "cameras": ecfg.cameras,
+        "initial_yaw_error_deg": list(ecfg.initial_yaw_error_deg),
+        "selfcalib": ecfg.selfcalib,
+        "normals": rcfg.normals,
         "icon_samples": ICON_SAMPLES,
         "normal_image_size": ecfg.normal_image_size,
     }
@@ -308,6 +341,28 @@ def evaluate(
         atomic_write_text(out_dir / "eval.md", report.to_markdown())
         atomic_write_text(out_dir / "eval.csv", report.to_csv())
     return report
+
+
+def _calibration(
+    cache: dict | None, shards, sid: str, group, body_v: np.ndarray, body_f: np.ndarray, ecfg: EvalConfig,
+    out_dir,
+) -> GroupCalibration:  # fmt: skip
+    """The group's cameras recovered from its masks (reused from `cache` when the same subject, views, body and
+    settings were calibrated before: they do not depend on the model); written to OUT/cameras/SID.cameras.json."""
+    from datagen.api import write_cameras
+
+    key = calibration_key(str(Path(shards).resolve()), sid, [float(v.yaw_deg) for v in group], ecfg)
+    calib = cache.get(key) if cache is not None else None
+    if calib is None:
+        names = [f"{sid} view at yaw {v.yaw_deg:g}" for v in group]
+        calib = calibrate_group([v.mask for v in group], [v.camera for v in group], body_v, body_f, sid, ecfg,
+                                names)  # fmt: skip
+        if cache is not None:
+            cache[key] = calib
+    if out_dir is not None:
+        (Path(out_dir) / "cameras").mkdir(parents=True, exist_ok=True)
+        write_cameras(Path(out_dir) / "cameras" / f"{sid}.cameras.json", calib.result)
+    return calib
 
 
 def eval_settings(

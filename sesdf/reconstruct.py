@@ -6,15 +6,18 @@ The grid box is the body's bounding box padded by `padding` x body height, with 
 only in the cells near the iso-level; elsewhere the finer points are interpolated, which cannot create a
 crossing. Body features (d', n') are computed with datagen's own body-feature code (the same the shards
 were baked with) for the grid points the field is asked about, once per body, and reused for every view set.
+The mesh's vertex normals (`normals = "gradient"`) are the field's own: central differences half a cell
+either side of each vertex, which scored better than the marching-cubes faces and than the field's exact
+(autograd) gradient (docs/benchmarks.md, "Extraction").
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import torch
@@ -228,51 +231,102 @@ class BodyGridFeatures:
         return self._sdf[pos], self._normals[pos]
 
 
-@torch.no_grad()
-def model_occupancy(
-    model: SeSDFNet, views: ViewInputs, body: BodyGridFeatures, cfg: ReconstructConfig
-) -> np.ndarray:
-    """The model's occupancy on the body grid, (nx, ny, nz)."""
-    model.eval()
-    use_3d = model.config.use_3d
-    body_v = torch.from_numpy(np.asarray(body.vertices, dtype=np.float32))[None]
-    enc = model.encode(torch.from_numpy(views.images)[None], body_v if use_3d else None)
-    calib = torch.from_numpy(views.calib.astype(np.float32))[None]
-    multi = len(views.images) > 1 and model.config.fusion in ("occlusion", "visibility")
+class ModelField:
+    """The model's occupancy for one set of views and one body, the views encoded once: on the body grid
+    (grid points by flat index, body features cached) or at any points (body features computed for them)."""
 
-    def fn(points: np.ndarray, rows: np.ndarray | slice) -> np.ndarray:
-        body_sdf, body_normals = body.at(rows)
-        gaps = None
-        if multi:
-            gaps = torch.from_numpy(
-                view_gaps(body.vertices, body.faces, views.raw_calib, points).astype(np.float32)
-            )[None]
-        pred = model.query(
-            enc,
-            torch.from_numpy(points.astype(np.float32))[None],
-            calib,
-            torch.from_numpy(body_sdf)[None],
-            torch.from_numpy(body_normals)[None],
-            gaps,
-        )
-        return pred.occupancy[0].numpy()
+    def __init__(self, model: SeSDFNet, views: ViewInputs, body: BodyGridFeatures):
+        model.eval()
+        self.model, self.views, self.body = model, views, body
+        body_v = torch.from_numpy(np.asarray(body.vertices, dtype=np.float32))[None]
+        with torch.no_grad():
+            self.enc = model.encode(torch.from_numpy(views.images)[None], body_v if model.config.use_3d else None)
+        self.calib = torch.from_numpy(views.calib.astype(np.float32))[None]
+        self.multi = len(views.images) > 1 and model.config.fusion in ("occlusion", "visibility")
 
-    return field_volume(fn, body.grid, cfg, cfg.threshold)
+    def gaps(self, points: np.ndarray) -> torch.Tensor | None:
+        """The views' occlusion gaps at the points where the fusion reads them (multi-view), else None."""
+        if not self.multi:
+            return None
+        return torch.from_numpy(view_gaps(self.body.vertices, self.body.faces, self.views.raw_calib,
+                                          points).astype(np.float32))[None]  # fmt: skip
+
+    def occupancy(
+        self, points: torch.Tensor, body_sdf: torch.Tensor, body_normals: torch.Tensor, gaps: torch.Tensor | None
+    ) -> torch.Tensor:
+        """(n,) occupancy at (n, 3) points given their body features and gaps (torch: differentiable)."""
+        pred = self.model.query(self.enc, points[None], self.calib, body_sdf[None], body_normals[None], gaps)
+        return pred.occupancy[0]
+
+    @torch.no_grad()
+    def on_grid(self, points: np.ndarray, rows: np.ndarray | slice) -> np.ndarray:
+        """A GridFn: occupancy at grid points (`rows`: their flat indices)."""
+        body_sdf, body_normals = self.body.at(rows)
+        pts = torch.from_numpy(points.astype(np.float32))
+        gaps = self.gaps(points)
+        return self.occupancy(pts, torch.from_numpy(body_sdf), torch.from_numpy(body_normals), gaps).numpy()
+
+    @torch.no_grad()
+    def at(self, points: np.ndarray) -> np.ndarray:
+        """Occupancy at any (n, 3) points."""
+        f = body_features(self.body.vertices, self.body.faces, points)
+        pts = torch.from_numpy(points.astype(np.float32))
+        sdf, normals = (torch.from_numpy(x.astype(np.float32)) for x in (f.sdf, f.normals))
+        return self.occupancy(pts, sdf, normals, self.gaps(points)).numpy()
+
+
+def chunked(fn: Callable[[np.ndarray], np.ndarray], points: np.ndarray, chunk: int) -> np.ndarray:
+    """fn over `points` `chunk` at a time, results concatenated (bounds memory)."""
+    if len(points) == 0:
+        return fn(points)
+    return np.concatenate([fn(points[a : a + chunk]) for a in range(0, len(points), chunk)])
+
+
+class Reconstruction(NamedTuple):
+    vertices: np.ndarray  # (V, 3)
+    faces: np.ndarray  # (F, 3) wound outwards
+    normals: np.ndarray | None  # (V, 3) unit, from the field's gradient; None: the faces' own ("faces")
+
+
+def field_normals(field_at: Callable[[np.ndarray], np.ndarray], vertices: np.ndarray, grid: Grid,
+                  cfg: ReconstructConfig) -> np.ndarray | None:  # fmt: skip
+    """The reconstruction's vertex normals per `cfg.normals`: central differences of the inside-high field
+    half a grid cell either side of each vertex, or None ("faces")."""
+    if cfg.normals == "faces" or len(vertices) == 0:
+        return None
+    return chunked(lambda p: gradient_normals(field_at, p, grid.cell / 2), vertices, cfg.chunk)
+
+
+def _finish(field_at: Callable[[np.ndarray], np.ndarray], volume: np.ndarray, grid: Grid, cfg: ReconstructConfig, level: float) -> Reconstruction:
+    v, f = extract_mesh(volume, grid, level)
+    if cfg.largest_component:
+        v, f = largest_component(v, f)
+    return Reconstruction(v, f, field_normals(field_at, v, grid, cfg))
+
+
+def reconstruct(model: SeSDFNet, views: ViewInputs, body: BodyGridFeatures, cfg: ReconstructConfig) -> Reconstruction:
+    """The model's mesh (marching cubes of its occupancy on the body grid) with its normals per `cfg.normals`."""
+    field = ModelField(model, views, body)
+    return _finish(field.at, field_volume(field.on_grid, body.grid, cfg, cfg.threshold), body.grid, cfg,
+                   cfg.threshold)  # fmt: skip
 
 
 def reconstruct_mesh(
     model: SeSDFNet, views: ViewInputs, body: BodyGridFeatures, cfg: ReconstructConfig
 ) -> tuple[np.ndarray, np.ndarray]:
-    v, f = extract_mesh(model_occupancy(model, views, body, cfg), body.grid, cfg.threshold)
-    return largest_component(v, f) if cfg.largest_component else (v, f)
+    """The mesh alone (no normals computed)."""
+    return reconstruct(model, views, body, replace(cfg, normals="faces"))[:2]
+
+
+def body_only(body: BodyGridFeatures, cfg: ReconstructConfig) -> Reconstruction:
+    """The body fit alone through the model's grid, extraction, clean-up and normals: marching cubes of its
+    own SDF (inside negative, by winding number) at 0, the baseline a reconstruction must beat."""
+    volume = field_volume(lambda points, rows: -body.at(rows)[0], body.grid, cfg, 0.0)
+    return _finish(lambda p: -body_features(body.vertices, body.faces, p).sdf, volume, body.grid, cfg, 0.0)
 
 
 def body_only_mesh(body: BodyGridFeatures, cfg: ReconstructConfig) -> tuple[np.ndarray, np.ndarray]:
-    """The body fit alone through the model's grid, extraction and clean-up: marching cubes of its own SDF
-    (inside negative, by winding number) at 0, the baseline a reconstruction must beat."""
-    volume = field_volume(lambda points, rows: -body.at(rows)[0], body.grid, cfg, 0.0)
-    v, f = extract_mesh(volume, body.grid, 0.0)
-    return largest_component(v, f) if cfg.largest_component else (v, f)
+    return body_only(body, replace(cfg, normals="faces"))[:2]
 
 
 def load_model(ckpt: str | Path, device: str = "auto") -> tuple[SeSDFNet, SesdfConfig]:
@@ -286,8 +340,8 @@ def load_model(ckpt: str | Path, device: str = "auto") -> tuple[SeSDFNet, SesdfC
     return model.to(resolve_device(device)), cfg
 
 
-def save_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray) -> Path:
-    """OBJ or PLY by suffix, written atomically."""
+def save_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray | None = None) -> Path:
+    """OBJ or PLY by suffix, written atomically; with vertex `normals` (OBJ vn, PLY nx ny nz) when given."""
     import trimesh
 
     path = Path(path)
@@ -295,7 +349,7 @@ def save_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray) -> Path
     if kind not in ("obj", "ply"):
         raise InputError("output mesh must end in .obj or .ply", path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    data = trimesh.Trimesh(vertices, faces, process=False).export(file_type=kind)
+    data = trimesh.Trimesh(vertices, faces, vertex_normals=normals, process=False).export(file_type=kind)
     atomic_write_bytes(path, data if isinstance(data, bytes) else data.encode())
     return path
 
@@ -367,8 +421,6 @@ def reconstruct_files(
     Without `cameras`, the views are uncalibrated (SeSDF Sec. 3.3): each starts at datagen's framing at its
     `initial_yaws` guess (default: spread evenly) and `datagen.api.selfcalibrate` recovers its camera from its
     mask and the body fit; the cameras go to OUT's name + `.cameras.json`, in the renderer's records."""
-    from dataclasses import replace
-
     from datagen.api import BodyFit, SelfCalibSettings, read_mesh_geometry, selfcalibrate, write_cameras
 
     if len(images) != len(masks) or not images:
@@ -400,12 +452,12 @@ def reconstruct_files(
     )
     grid = reconstruct_grid(body_v, rcfg)
     feats = BodyGridFeatures(body_v, body_f, grid, rcfg.chunk)
-    v, f = reconstruct_mesh(model, views, feats, rcfg)
+    v, f, normals = reconstruct(model, views, feats, rcfg)
     if len(f) == 0:
         raise InputError(
             "the model found no surface (occupancy never crosses the threshold) for these inputs", ckpt
         )
-    return save_mesh(out, v, f), len(v), len(f), written
+    return save_mesh(out, v, f, normals), len(v), len(f), written
 
 
 def gradient_normals(field: Callable[[np.ndarray], np.ndarray], points: np.ndarray, eps: float) -> np.ndarray:

@@ -5,6 +5,9 @@ and the body fit (per-view ANNY fits are averaged into one shared body), jointly
 camera (yaw, pitch, target, half-height), a smooth clothing layer over the body shared by every view
 (datagen/fit/displacement.py) and optionally the shared body's pose and shape, so each view's rendered
 silhouette matches its mask (squared coverage difference, Mitsuba projective gradients, coarse to fine).
+A pitch prior keeps the cameras' pitch near the initial one. For clothes far from the body,
+`loose_clothing_settings()` first fits the cameras' angles so that the naked body lies inside every mask
+(the containment stage), then the clothed fit with a yaw prior towards that result (docs/alignment.md).
 
 The body's own global placement is held fixed: it fixes the world frame (otherwise every camera and the body
 could turn together). Cameras come back as renderer `Camera`s (orthographic, no roll, which `Camera` cannot
@@ -79,6 +82,20 @@ class SelfCalibSettings:
     clothing_inward_weight: float = (
         100.0  # per square metre of mean squared inward offset (clothes lie outside)
     )
+    # The containment stage (`loose_clothing_settings()`; off by default): run first, the cameras' yaw and
+    # pitch alone, the naked body, uncovered mask pixels (clothes the body lacks) weighing
+    # `containment_uncovered_weight`. A body lies inside its clothes, so its spill outside the mask is zero
+    # at the true camera and grows either way, where unexplained clothes pull a camera to turn the body
+    # wider (docs/alignment.md "Loose clothing"). Off by default: on masks without clothes a narrower view of
+    # the body fits inside the true one just as well, and the stage turned a test figure 20 degrees off.
+    containment_levels: tuple[FitLevel, ...] = ()
+    containment_uncovered_weight: float = 0.01  # > 0: a slight pull to fill where nothing spills
+    # Camera prior, per squared degree: yaw drift from where the containment stage left each view (from the
+    # initial cameras without that stage), pitch drift from the initial pitch (cameras level within a degree
+    # or so; 0 frees pitch). Loose clothes leave the clothed fit almost flat in yaw and pitch, and the
+    # cameras wandered there (docs/alignment.md "Loose clothing").
+    yaw_prior: float = 0.0
+    pitch_prior: float = 0.01
     eval_spp: int = 16
     seed: int = 0
 
@@ -101,6 +118,21 @@ class SelfCalibResult:
             "iou_after": list(self.iou_after),
             "iterations": len(self.history),
         }
+
+
+def loose_clothing_settings(**changes) -> SelfCalibSettings:
+    """Settings for masks of clothes far from the body (dresses, long coats, wide trousers): the containment
+    stage first, then a freer clothing layer (smoothness 2, 2 cm steps, no pull to the body) on a robust
+    silhouette term (uncovered pixels 0.3) with the cameras held by the yaw and pitch priors."""
+    loose = {
+        "containment_levels": (FitLevel(64, 4, 40, 1.0), FitLevel(128, 4, 30, 0.4)),
+        "uncovered_weight": 0.3,
+        "clothing_smoothness": 2.0,
+        "lr_clothing": 0.02,
+        "clothing_weight": 0.0,
+        "yaw_prior": 0.001,
+    }
+    return SelfCalibSettings(**{**loose, **changes})
 
 
 def shared_body(fits: list[BodyFit]) -> BodyFit:
@@ -212,6 +244,7 @@ class _Level:
     scale: float  # this level's pixels per mask pixel
     lr_scale: float
     fit_shape: bool  # pose/shape is fitted at this level
+    dressed: bool  # the clothing layer is on and fitted at this level
 
 
 @dataclass
@@ -221,6 +254,7 @@ class _Calibration:
     masks: list[np.ndarray]
     body: BodyFit
     cameras: list[Camera]  # the estimate so far, at the masks' own size
+    initial: list[Camera]  # the given cameras (the pitch prior pulls towards them)
     shape: ShapeFitter
     clothing: _Clothing | None
     shared_idx: np.ndarray  # the CAMERA_FIELDS every view shares
@@ -228,6 +262,7 @@ class _Calibration:
     kp_targets: list[np.ndarray] | None  # per view, (J, 3) keypoints in mask pixels
     iou_before: tuple[float, ...]
     history: list[float] = field(default_factory=list)  # one loss per iteration; its length counts the steps
+    anchor: list[Camera] | None = None  # where the containment stage left the cameras (the yaw prior's pull)
 
 
 def selfcalibrate(
@@ -245,9 +280,16 @@ def selfcalibrate(
     the cameras where clothed masks alone leave them loose."""
     started = time.perf_counter()
     cal = _start(masks, initial_cameras, body, settings, names, keypoints)
+    # Angles only: a free scale or target would shrink or slide the body into the mask instead.
+    containment = replace(
+        settings, uncovered_weight=settings.containment_uncovered_weight, lr_target=0.0, lr_scale=0.0
+    )
+    for level in settings.containment_levels:
+        _fit_level(cal, level, False, containment, dressed=False)
+    cal.anchor = list(cal.cameras)
     for level_index, level in enumerate(settings.levels):
         fit_shape = cal.shape.model.size > 0 and level_index >= settings.pose_from_level
-        _fit_level(cal, level, fit_shape, settings)
+        _fit_level(cal, level, fit_shape, settings, dressed=cal.clothing is not None)
     return _result(cal, settings, started)
 
 
@@ -277,6 +319,7 @@ def _start(masks, initial_cameras, body, settings: SelfCalibSettings, names, key
         masks=masks,
         body=body,
         cameras=list(initial_cameras),
+        initial=list(initial_cameras),
         shape=shape,
         clothing=_Clothing(body.faces, len(body.vertices), settings) if settings.clothing else None,
         shared_idx=np.array([CAMERA_FIELDS.index(f) for f in settings.shared], dtype=np.int64),
@@ -286,7 +329,9 @@ def _start(masks, initial_cameras, body, settings: SelfCalibSettings, names, key
     )
 
 
-def _fit_level(cal: _Calibration, level: FitLevel, fit_shape: bool, settings: SelfCalibSettings) -> None:
+def _fit_level(
+    cal: _Calibration, level: FitLevel, fit_shape: bool, settings: SelfCalibSettings, dressed: bool
+) -> None:
     """One coarse-to-fine level: sensors at the estimate so far, the level's steps, then the new estimate."""
     height, width = cal.masks[0].shape
     scale = level.resolution / max(width, height)
@@ -300,15 +345,16 @@ def _fit_level(cal: _Calibration, level: FitLevel, fit_shape: bool, settings: Se
         scale,
         level.lr_scale,
         fit_shape,
+        dressed,
     )
     cal.shape.start_level()
-    if cal.clothing is not None:
+    if dressed:
         cal.clothing.start_level()
     n_body = len(cal.body.vertices)
     for it in range(level.iterations):
         if it == 0 or fit_shape:  # the body changes only while its pose/shape is fitted
             points = cal.shape.points()
-            normals = unit_vertex_normals(points[:n_body], cal.body.faces) if cal.clothing else None
+            normals = unit_vertex_normals(points[:n_body], cal.body.faces) if dressed else None
         cal.history.append(_step(cal, lv, it, points, normals, settings))
     cal.cameras = deltas.cameras(width, height)
 
@@ -317,7 +363,7 @@ def _step(cal: _Calibration, lv: _Level, it: int, points, normals, settings: Sel
     """One iteration: every loss term and its gradients, then a step of every free part; returns the loss."""
     n_body = len(cal.body.vertices)
     surface = points[:n_body]
-    if cal.clothing is not None:
+    if lv.dressed:
         offsets = cal.clothing.offsets()
         surface = surface + offsets[:, None] * normals
     seed = step_seed(settings.seed, len(cal.history))
@@ -331,10 +377,11 @@ def _step(cal: _Calibration, lv: _Level, it: int, points, normals, settings: Sel
             loss += value
             grads[k] += g_phi
             grad_points[rows] += g_joints
+    loss += _camera_prior(cal, lv.deltas, grads, settings)
     lv.deltas.step(grads, lv.lr_scale)
     if lv.fit_shape:
         loss += cal.shape.step(it, grad_points, lv.lr_scale)
-    if cal.clothing is not None:
+    if lv.dressed:
         loss += cal.clothing.step(offsets, grad_points[:n_body], normals, lv.lr_scale)
     return loss
 
@@ -360,6 +407,22 @@ def _keypoint_terms(deltas: _CameraDeltas, joints: np.ndarray, targets, scale: f
             (weight * value / len(targets), weight * g_phi / len(targets), weight * g_joints / len(targets))
         )
     return out
+
+
+def _camera_prior(cal: _Calibration, deltas: _CameraDeltas, grads, settings: SelfCalibSettings) -> float:
+    """The camera prior's value (yaw towards `cal.anchor` once the containment stage set it, pitch towards
+    the initial cameras); adds its gradient to each view's `grads`."""
+    weights = np.array([settings.yaw_prior if cal.anchor else 0.0, settings.pitch_prior])
+    if not weights.any():
+        return 0.0
+    value = 0.0
+    anchors = cal.anchor or cal.initial
+    for k, (base, anchor, start) in enumerate(zip(deltas.base, anchors, cal.initial, strict=True)):
+        yaw = (base.yaw_deg - anchor.yaw_deg + 180.0) % 360.0 - 180.0
+        drift = np.array([yaw, base.pitch_deg - start.pitch_deg]) + deltas.phis[k][:2]
+        value += float(weights @ drift**2)
+        grads[k][:2] += 2.0 * weights * drift
+    return value
 
 
 def clothing_prior(offsets: np.ndarray, settings: SelfCalibSettings) -> tuple[float, np.ndarray]:

@@ -89,6 +89,10 @@ class SeSDFNet(nn.Module):
             self.sdf_head = None
             occ_in = c.feature_2d + 1
         self.occ_head = FusedMLP(occ_in, c.mlp_occ, 1)
+        if c.use_3d and c.occupancy_prior_m > 0:
+            # The occupancy starts as the SDF's sign (see ModelConfig.occupancy_prior_m): f_o begins at 0.
+            nn.init.zeros_(self.occ_head.out.weight)
+            nn.init.zeros_(self.occ_head.out.bias)
 
     def constructor_args(self) -> dict:
         return asdict(self.config)
@@ -147,6 +151,8 @@ class SeSDFNet(nn.Module):
         enc_d = distance_encoding(sdf, c.encoding_levels, c.distance_encoding)
         occ_in = torch.cat([per_view(f3d, enc_d, normals), z], dim=-1)
         logits = self.occ_head(occ_in, weights)[..., 0]
+        if c.occupancy_prior_m > 0:
+            logits = logits - (sdf if c.occupancy_prior_from == "evolved" else body_sdf) / c.occupancy_prior_m
         if self.sdf_head is None:
             return Prediction(logits, None, None)
         return Prediction(logits, sdf, normals)

@@ -91,3 +91,54 @@ def test_the_clothing_layer_explains_a_coat_and_frees_the_yaws():
     assert relative_yaw_error(dressed.cameras) < relative_yaw_error(naked.cameras) / 3
     assert 0.025 < float(np.median(dressed.offsets)) < 0.06  # most of the coat, found from 3 masks
     assert np.mean(dressed.iou_after) > np.mean(naked.iou_after) + 0.05
+
+
+def skirted_figure():
+    """The test figure (subdivided once) in a long flared skirt: a cloth frustum from the waist to below the
+    knees, 22 x 16 cm at the top and 52 x 36 cm at the hem, flaring backwards, far from the legs."""
+    import trimesh
+
+    mesh = figure_mesh()
+    v, f = trimesh.remesh.subdivide(mesh.vertices, mesh.faces)
+    tube = trimesh.creation.cylinder(radius=1.0, height=1.0, sections=32)
+    up = tube.vertices[:, 2] + 0.5  # 0 at the hem, 1 at the waist
+    skirt = np.c_[
+        tube.vertices[:, 0] * (0.22 + 0.3 * (1 - up)),
+        -0.8 + 0.7 * up,
+        tube.vertices[:, 1] * (0.16 + 0.2 * (1 - up)) - 0.1 * (1 - up),
+    ]
+    scan_v, scan_f = np.vstack([v, skirt]), np.vstack([f, tube.faces + len(v)])
+    return BodyFit(v, f, np.zeros((0, 3)), "mesh"), scan_v, scan_f
+
+
+def skirt_masks():
+    body, scan_v, scan_f = skirted_figure()
+    truth = [Camera(64, 64, yaw_deg=y, half_height=1.0, target=(0.1, -0.05, 0.0)) for y in (0.0, 90.0, 225.0)]
+    renderer = SilhouetteRenderer(scan_f, truth, spp=16)
+    return body, truth, [renderer.render(scan_v, k, seed=9) for k in range(3)]
+
+
+def yaw_errors(cameras, truth):
+    return [abs((c.yaw_deg - t.yaw_deg + 180.0) % 360.0 - 180.0) for c, t in zip(cameras, truth, strict=True)]
+
+
+def test_the_pitch_prior_keeps_level_cameras_level_under_a_skirt():
+    # Started at the true cameras, the body and its clothing layer cannot explain the skirt; before the
+    # pitch prior the cameras pitched by up to 5.2 degrees (and turned up to 12) to take it up.
+    body, truth, masks = skirt_masks()
+    result = selfcalibrate(masks, truth, body, SETTINGS)
+    assert max(abs(c.pitch_deg) for c in result.cameras) < 1.0, [c.pitch_deg for c in result.cameras]
+
+
+def test_loose_clothing_settings_keep_the_true_cameras_under_a_skirt():
+    # The containment stage finds the cameras from the body's spill outside the skirted masks (zero at the
+    # truth); the yaw prior then keeps the freer clothing layer from turning them. The default settings
+    # turn these views by up to 12 degrees (measured before and after the pitch prior).
+    from datagen.fit.selfcalib import loose_clothing_settings
+
+    body, truth, masks = skirt_masks()
+    settings = loose_clothing_settings(levels=SETTINGS.levels, containment_levels=SETTINGS.levels, eval_spp=8)
+    result = selfcalibrate(masks, truth, body, settings)
+    assert max(yaw_errors(result.cameras, truth)) < 1.5, [c.yaw_deg for c in result.cameras]
+    assert max(abs(c.pitch_deg) for c in result.cameras) < 1.0
+    assert np.mean(result.iou_after) > np.mean(result.iou_before) + 0.1  # the layer took up the skirt

@@ -135,7 +135,7 @@ def test_killed_trainer_leaves_no_loader_processes(tiny_shards, tmp_path):
     )
     proc = subprocess.Popen([sys.executable, "-c", code], env={**os.environ, "OMP_NUM_THREADS": "1"})
     try:
-        deadline = time.time() + 15
+        deadline = time.time() + 90  # a wait, not a timing: it ends as soon as the trainer is running
         while time.time() < deadline and not (
             (run / "metrics.csv").exists() and len((run / "metrics.csv").read_text().splitlines()) > 2
         ):

@@ -91,6 +91,16 @@ def test_network_output_shapes_and_ablations(views, ablation):
         assert pred.sdf.shape == (2, 40) and pred.normals.shape == (2, 40, 3)
         (pred.sdf.sum() + pred.occupancy_logits.sum()).backward()
         assert model.sdf_head.out.weight.grad.abs().sum() > 0
+        # Both heads' output layers start at zero (residual SDF, occupancy prior): the encoders get their
+        # gradient from the second step on, once one step has moved those layers.
+        with torch.no_grad():
+            for p in model.parameters():
+                if p.grad is not None:
+                    p -= 0.1 * p.grad
+        model.zero_grad()
+        pred = model.query(model.encode(b.images, b.body_vertices), b.points, b.calib, b.body_sdf, b.body_normals,
+                           b.gaps)  # fmt: skip
+        (pred.sdf.sum() + pred.occupancy_logits.sum()).backward()
         assert model.body_encoder.pointnet.fc_pos.weight.grad.abs().sum() > 0
         assert model.image_encoder.conv1.weight.grad.abs().sum() > 0
     if not cfg.model.use_3d:
@@ -103,6 +113,22 @@ def test_residual_sesdf_starts_at_body_sdf():
     b = sphere_batch(batch=1, n_s=8, n_o=8)
     pred = model.query(model.encode(b.images, b.body_vertices), b.points, b.calib, b.body_sdf, b.body_normals)
     assert torch.allclose(pred.sdf, b.body_sdf) and torch.allclose(pred.normals, b.body_normals)
+
+
+@pytest.mark.parametrize("ablation", [{}, {"use_sesdf": False}, {"distance_encoding": False}])
+def test_occupancy_prior_starts_at_the_body(ablation):
+    # With the prior (every preset's), an untrained model's logits are exactly -d'/tau: the body fit's
+    # inside/outside; without it (the dataclass default, older checkpoints) they are not.
+    cfg = tiny_model_config(**ablation)
+    assert cfg.model.occupancy_prior_m == 0.01
+    b = sphere_batch(batch=1, n_s=8, n_o=32)
+    model = SeSDFNet(cfg.model)
+    pred = model.query(model.encode(b.images, b.body_vertices), b.points, b.calib, b.body_sdf, b.body_normals)
+    assert torch.allclose(pred.occupancy_logits, -b.body_sdf / 0.01, atol=1e-5)
+    assert ((pred.occupancy > 0.5) == (b.body_sdf < 0)).all()
+    off = SeSDFNet(dataclasses.replace(cfg.model, occupancy_prior_m=0.0))
+    logits = off.query(off.encode(b.images, b.body_vertices), b.points, b.calib, b.body_sdf, b.body_normals)
+    assert not torch.allclose(logits.occupancy_logits, -b.body_sdf / 0.01, atol=1e-2)
 
 
 def test_preset_parameter_counts():

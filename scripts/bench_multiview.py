@@ -65,7 +65,12 @@ def parse_args() -> argparse.Namespace:
         "--initial-yaw-error", default="10,12", help="self-calibrated: LOW,HIGH degrees off at start"
     )
     ap.add_argument(
-        "--selfcalib", choices=("default", "quick"), default="default", help="self-calibration settings"
+        "--selfcalib", choices=("default", "loose", "quick"), default="default", help="self-calibration settings"
+    )
+    ap.add_argument(
+        "--perturbed-copy",
+        action="store_true",
+        help="bake bench_train's perturbed fit copy too (its --fits perturbed recipe: reuses that bench's data)",
     )
     ap.add_argument("--timing-steps", type=int, default=5, help="steps timed per fusion (0: skip the timing)")
     return ap.parse_args()
@@ -73,8 +78,9 @@ def parse_args() -> argparse.Namespace:
 
 def prepare(args) -> dict[str, Path]:
     """bench_train's data (its recipe, synthesis and bake, resumed)."""
+    extra = bench_train.PERTURBED_COPY if args.perturbed_copy else ""
     shards, prep = bench_train.prepare_data(args.out, args.train, args.test, args.views, args.size, args.sets,
-                                            args.bake_workers, style=args.style)  # fmt: skip
+                                            args.bake_workers, extra, style=args.style)  # fmt: skip
     print(f"data: {args.train} train + {args.test} test subjects ({args.style}), {args.views} views at "
           f"{args.size}px; synth {prep['synth_s']:.0f} s, bake {prep['bake_s']:.0f} s (skipped when done)", flush=True)  # fmt: skip
     return shards

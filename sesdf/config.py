@@ -55,8 +55,8 @@ class ModelConfig:
     # Implicit heads.
     use_sesdf: bool = True  # false: the "without SeSDF" ablation (f_o uses the body's d', n' directly)
     sdf_residual: bool = True  # f_sd predicts d = d' + delta, n = n' + delta ("evolves" the body SDF)
-    # Occupancy logits = f_o(...) - d / this (metres; 0 = off, f_o alone): f_o starts at zero, so an untrained
-    # model already reconstructs the (evolved) SDF's zero level and training refines it. Off by default so a
+    # Occupancy logits = f_o(...) - sdf / this (metres; 0 = off, f_o alone): f_o starts at zero, so an untrained
+    # model already reconstructs the prior SDF's zero level and training refines it. Off by default so a
     # checkpoint written before the option keeps its meaning; the presets turn it on.
     occupancy_prior_m: float = 0.0
     # Which SDF the prior reads: body (the fit's d', default: measured better on the loose split, the SeSDF

@@ -22,7 +22,10 @@ def fused_run(tiny_shards, tmp_path_factory):
     from sesdf.train import train
 
     run = tmp_path_factory.mktemp("selfcalib_eval_run") / "run"
-    train(tiny_shards, run, config_with(data={"workers": 0}), steps=3, progress=False)
+    # No occupancy prior: a 3-step model with it is still the body fit, whatever the cameras; without it the
+    # occupancy comes from the image features, so which cameras were used shows in the mesh.
+    cfg = config_with(data={"workers": 0}, model={"occupancy_prior_m": 0.0})
+    train(tiny_shards, run, cfg, steps=3, progress=False)
     return run
 
 

@@ -7,7 +7,7 @@
 - Body features and surface sampling: `body_features`, `sample_surface`, `face_areas_and_normals`,
   `vertex_normals`; meshes: `read_mesh_geometry`; body fits: `BodyFit`.
 - Self-calibration of cameras and body fit from views: `SelfCalibSettings`, `SelfCalibResult`,
-  `loose_clothing_settings`, `selfcalibrate`, `write_cameras`.
+  `loose_clothing_settings`, `selfcalibrate`, `relative_yaw_errors`, `write_cameras`.
 - Crash-safe outputs: `atomic_file`, `atomic_write_bytes`, `check_output_folder`; `progress_bar`.
 - Configs: `parse_dataclass`, `read_toml`; errors: `DatagenError`, `InputError`, `ConfigError`, `OutputError`.
 - Command lines: `fail`, `run_app`, `version_option`, `parse_numbers` (one error line, one --version).
@@ -34,6 +34,7 @@ if TYPE_CHECKING:  # imported on first use (see __getattr__)
         SelfCalibResult,
         SelfCalibSettings,
         loose_clothing_settings,
+        relative_yaw_errors,
         selfcalibrate,
         write_cameras,
     )
@@ -57,6 +58,7 @@ _LAZY = {
     "face_areas_and_normals": "datagen.sample.surface",
     "loose_clothing_settings": "datagen.fit.selfcalib",
     "read_mesh_geometry": "datagen.subjects.meshio",
+    "relative_yaw_errors": "datagen.fit.selfcalib",
     "sample_surface": "datagen.sample.surface",
     "selfcalibrate": "datagen.fit.selfcalib",
     "vertex_normals": "datagen.subjects.normals",
@@ -89,6 +91,7 @@ __all__ = [
     "progress_bar",
     "read_mesh_geometry",
     "read_toml",
+    "relative_yaw_errors",
     "run_app",
     "sample_surface",
     "selfcalibrate",

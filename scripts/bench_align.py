@@ -38,7 +38,12 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 from datagen.core.camera import Camera, framing_half_height  # noqa: E402
 from datagen.fit.align import AlignSettings, FitLevel, align_body, quick_settings  # noqa: E402
-from datagen.fit.selfcalib import SelfCalibSettings, loose_clothing_settings, selfcalibrate  # noqa: E402
+from datagen.fit.selfcalib import (  # noqa: E402
+    SelfCalibSettings,
+    loose_clothing_settings,
+    relative_yaw_errors,
+    selfcalibrate,
+)
 from datagen.fit.silhouette import SilhouetteRenderer  # noqa: E402
 from datagen.sample.perturb import PerturbSettings, perturb_fit  # noqa: E402
 from datagen.subjects.anny_body import joint_index  # noqa: E402
@@ -105,13 +110,6 @@ def bench_alignment(subjects, settings: AlignSettings, pose_noise: bool, seed: i
 KEYPOINT_JOINTS = ("root", "neck01", "head", "shoulder01.L", "shoulder01.R", "lowerarm01.L", "lowerarm01.R",
                    "wrist.L", "wrist.R", "upperleg01.L", "upperleg01.R", "lowerleg01.L", "lowerleg01.R", "foot.L",
                    "foot.R")  # fmt: skip
-
-
-def relative_yaw_errors(cameras, truth) -> np.ndarray:
-    """|recovered - true| yaw of views 1.. relative to view 0, degrees in [0, 180]."""
-    found = np.array([c.yaw_deg - cameras[0].yaw_deg for c in cameras[1:]])
-    true = np.array([c.yaw_deg - truth[0].yaw_deg for c in truth[1:]])
-    return np.abs((found - true + 180.0) % 360.0 - 180.0)
 
 
 def bench_selfcalib(

@@ -21,7 +21,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from datagen.api import BodyFit, Camera, SelfCalibSettings, loose_clothing_settings, selfcalibrate
+from datagen.api import (
+    BodyFit,
+    Camera,
+    SelfCalibSettings,
+    loose_clothing_settings,
+    relative_yaw_errors,
+    selfcalibrate,
+)
 from sesdf.config import EvalConfig
 
 if TYPE_CHECKING:
@@ -60,13 +67,6 @@ def selfcalib_settings(name: str) -> SelfCalibSettings:
         return loose_clothing_settings()
     settings = SelfCalibSettings()
     return settings if name == "default" else replace(settings, levels=settings.levels[:1])
-
-
-def relative_yaw_errors(cameras: list[Camera], truth: list[Camera]) -> np.ndarray:
-    """|recovered - true| yaw of views 1.. relative to view 0, degrees in [0, 180]."""
-    found = np.array([c.yaw_deg - cameras[0].yaw_deg for c in cameras[1:]])
-    true = np.array([c.yaw_deg - truth[0].yaw_deg for c in truth[1:]])
-    return np.abs((found - true + 180.0) % 360.0 - 180.0)
 
 
 def start_cameras(

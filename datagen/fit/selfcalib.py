@@ -168,6 +168,14 @@ def camera_with(camera: Camera, phi: np.ndarray) -> Camera:
     )
 
 
+def relative_yaw_errors(cameras: list[Camera], truth: list[Camera]) -> np.ndarray:
+    """|recovered - true| yaw of views 1.. relative to view 0, degrees in [0, 180] (the body fixes the world
+    frame only up to one common turn, so yaws are compared relative to the first view)."""
+    found = np.array([c.yaw_deg - cameras[0].yaw_deg for c in cameras[1:]])
+    true = np.array([c.yaw_deg - truth[0].yaw_deg for c in truth[1:]])
+    return np.abs((found - true + 180.0) % 360.0 - 180.0)
+
+
 class _CameraDeltas:
     """One level's camera changes phi (CAMERA_FIELDS per view, the shared fields moved as one) and their Adam
     state. The sensors stay at `base`; a change shows as the body moved by anchor @ view(camera(phi))."""

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from datagen.api import Camera, ConfigError, ShardDataset
+from datagen.api import Camera, ConfigError, ShardDataset, relative_yaw_errors
 from sesdf.cli import app
 from sesdf.config import EvalConfig
 from sesdf.evaluate import eval_settings, nearest_views
-from sesdf.selfcalib_eval import relative_yaw_errors, start_cameras
+from sesdf.selfcalib_eval import start_cameras
 from tests.sesdf.fixtures import config_with
 
 YAWS = (0.0, 90.0, 180.0)

@@ -11,7 +11,7 @@ noise); and on the first subject, masks of the body itself and (full run) clothe
 
     .venv/bin/python scripts/bench_align.py            # full: 4 subjects, default settings
     .venv/bin/python scripts/bench_align.py --quick    # about a minute: 1 subject, quick settings
-    .venv/bin/python scripts/bench_align.py --style loose [--settings loose]   # issue 14 item 4's protocol
+    .venv/bin/python scripts/bench_align.py --style loose [--settings loose] [--keypoint-noise 1.5]   # issue 14 item 4
 
 `--style loose`: `datagen synth --style loose` subjects and only the self-calibration protocol of the real suit
 scan (3 views at yaws 0/90/225, started 10-12 deg off in yaw and at the exact cameras; per subject the largest
@@ -112,6 +112,37 @@ KEYPOINT_JOINTS = ("root", "neck01", "head", "shoulder01.L", "shoulder01.R", "lo
                    "foot.R")  # fmt: skip
 
 
+def simulated_keypoints(body, truth: list[Camera], settings: SelfCalibSettings, rng, noise_px: float):
+    """A keypoint detector's output, simulated: the body's 15 main joints (KEYPOINT_JOINTS) projected by the true
+    cameras plus Gaussian noise of `noise_px` pixels, confidence 1 (a detector also guesses hidden joints).
+    Returns the settings naming those joints and the per-view (J, 3) keypoints."""
+    rows = [joint_index(j) for j in KEYPOINT_JOINTS]
+    kps = [np.c_[c.project(body.joints[rows])[0] + rng.normal(0, noise_px, (len(rows), 2)), np.ones(len(rows))]
+           for c in truth]  # fmt: skip
+    return replace(settings, keypoint_joints=tuple(rows)), kps
+
+
+def keypoint_yaw_bound_deg(body, camera: Camera, noise_px: float) -> float:
+    """The Cramer-Rao bound on one view's yaw from KEYPOINT_JOINTS alone: the standard deviation (degrees) that
+    `noise_px` Gaussian keypoint noise leaves, with the view's target and scale free (their directions projected
+    out of d(pixels)/d(yaw)). A front view of a skeleton is nearly flat in depth, so its yaw moves the joints only
+    by their depth offsets and the bound is wide (docs/alignment.md "Keypoints on loose clothing")."""
+    joints = body.joints[[joint_index(j) for j in KEYPOINT_JOINTS]]
+
+    def pixels(cam: Camera) -> np.ndarray:
+        return cam.project(joints)[0].ravel()
+
+    base, step = pixels(camera), 1e-3
+    d_yaw = (pixels(replace(camera, yaw_deg=camera.yaw_deg + step)) - base) / step
+    free = [(pixels(replace(camera, target=tuple(np.asarray(camera.target) + step * np.eye(3)[k]))) - base) / step
+            for k in range(3)]  # fmt: skip
+    free.append((pixels(replace(camera, half_height=camera.half_height * (1 + step))) - base) / step)
+    free = np.array([f for f in free if np.linalg.norm(f) > 1e-9]).T
+    q, _ = np.linalg.qr(free)
+    informative = d_yaw - q @ (q.T @ d_yaw)
+    return noise_px / float(np.linalg.norm(informative))
+
+
 def bench_selfcalib(
     subject, views: int, settings: SelfCalibSettings, resolution: int, seed: int, keypoints: bool
 ) -> dict:
@@ -135,10 +166,7 @@ def bench_selfcalib(
     ]  # fmt: skip
     kps = None
     if keypoints:
-        rows = [joint_index(j) for j in KEYPOINT_JOINTS]
-        settings = replace(settings, keypoint_joints=tuple(rows))
-        kps = [np.c_[c.project(subject.body.joints[rows])[0] + rng.normal(0, 1.5, (len(rows), 2)), np.ones(len(rows))]
-               for c in truth]  # fmt: skip
+        settings, kps = simulated_keypoints(subject.body, truth, settings, rng, 1.5)
     t0 = time.perf_counter()
     result = selfcalibrate(masks, start, subject.body, settings, keypoints=kps)
     seconds = time.perf_counter() - t0
@@ -154,9 +182,12 @@ def bench_selfcalib(
 LOOSE_YAWS = (0.0, 90.0, 225.0)  # issue 14 item 4's real suit scan: 3 views at these yaws
 
 
-def bench_selfcalib_loose(subject, settings: SelfCalibSettings, resolution: int, seed: int, offset: bool) -> dict:
+def bench_selfcalib_loose(
+    subject, settings: SelfCalibSettings, resolution: int, seed: int, offset: bool, keypoint_noise_px: float | None
+) -> dict:
     """The issue's protocol: masks of the clothed scan from 3 views at yaws 0/90/225 (pitch 0, exact framing),
-    the exact body; every initial yaw 10-12 deg off (random sign) with `offset`, else the exact cameras.
+    the exact body; every initial yaw 10-12 deg off (random sign) with `offset`, else the exact cameras; with
+    `keypoint_noise_px`, simulated detector keypoints (`simulated_keypoints`) too.
     Returns the largest relative-yaw error, the largest |pitch| error and the mean IoU before/after."""
     rng = np.random.default_rng([seed, 225])
     lo, hi = subject.scan.vertices.min(0), subject.scan.vertices.max(0)
@@ -166,8 +197,13 @@ def bench_selfcalib_loose(subject, settings: SelfCalibSettings, resolution: int,
     masks = [scan_renderer.render(subject.scan.vertices, k, seed=seed) for k in range(len(truth))]
     turns = rng.uniform(10, 12, len(truth)) * rng.choice([-1.0, 1.0], len(truth))
     start = [replace(c, yaw_deg=c.yaw_deg + float(d)) for c, d in zip(truth, turns, strict=True)] if offset else truth
+    kps, bound = None, None
+    if keypoint_noise_px is not None:
+        bound = [keypoint_yaw_bound_deg(subject.body, c, keypoint_noise_px) for c in truth]
+        settings, kps = simulated_keypoints(subject.body, truth, settings, np.random.default_rng([seed, 226]),
+                                            keypoint_noise_px)  # fmt: skip
     t0 = time.perf_counter()
-    result = selfcalibrate(masks, start, subject.body, settings)
+    result = selfcalibrate(masks, start, subject.body, settings, keypoints=kps)
     row = {
         "id": subject.id,
         "start": "10-12 deg off" if offset else "exact",
@@ -176,11 +212,15 @@ def bench_selfcalib_loose(subject, settings: SelfCalibSettings, resolution: int,
         "pitch_deg": float(max(abs(c.pitch_deg - t.pitch_deg) for c, t in zip(result.cameras, truth, strict=True))),
         "iou": (float(np.mean(result.iou_before)), float(np.mean(result.iou_after))),
         "seconds": time.perf_counter() - t0,
+        "keypoint_yaw_sd_deg": bound,
     }
     print(f"  {row['id']}, start {row['start']}: relative yaw error {row['yaw_before']:.2f} -> {row['yaw_deg']:.2f} deg "
           f"(max), |pitch| {row['pitch_deg']:.2f} deg (max; yaws {[round(c.yaw_deg, 2) for c in result.cameras]}, "
           f"pitches {[round(c.pitch_deg, 2) for c in result.cameras]}), IoU {row['iou'][0]:.3f} -> {row['iou'][1]:.3f}, "
           f"{row['seconds']:.1f} s", flush=True)  # fmt: skip
+    if bound is not None:
+        print(f"    keypoints alone bound each view's yaw to a standard deviation of {[round(b, 2) for b in bound]} deg "
+              "(Cramer-Rao, target and scale free)", flush=True)  # fmt: skip
     return row
 
 
@@ -213,6 +253,14 @@ def main() -> None:
         help="self-calibration settings: SelfCalibSettings() or loose_clothing_settings()",
     )  # fmt: skip
     parser.add_argument(
+        "--keypoint-noise", type=float, default=None, metavar="PX",
+        help="--style loose: also give simulated detector keypoints (15 joints, this Gaussian noise in pixels)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--keypoint-weight", type=float, default=None,
+        help="the keypoint term's weight (SelfCalibSettings.keypoint_weight; default: the settings' own)",
+    )  # fmt: skip
+    parser.add_argument(
         "--selfcalib-only", action="store_true",
         help="default style: no alignment and only the clothed-mask self-calibration rows",
     )  # fmt: skip
@@ -227,14 +275,16 @@ def main() -> None:
         else SelfCalibSettings().levels,
         eval_spp=8,
     )
+    if args.keypoint_weight is not None:
+        calib = replace(calib, keypoint_weight=args.keypoint_weight)
     print(f"bench_align: {'quick' if args.quick else 'full'}, {count} subject(s), pose fit {'on' if pose else 'off'}, "
-          f"style {args.style}, self-calibration settings {args.settings}, "
+          f"style {args.style}, self-calibration settings {args.settings} (keypoint weight {calib.keypoint_weight:g}), "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start", flush=True)  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:
         folders = synthesize_dataset(Path(tmp), count, args.seed, SynthOptions(texture_size=64, style=args.style))
         subjects = [to_canonical(load_subject(f)) for f in folders]
         if args.style == "loose":
-            main_loose(subjects, calib, 128 if args.quick else 256, args.seed)
+            main_loose(subjects, calib, 128 if args.quick else 256, args.seed, args.keypoint_noise)
             return
         print(
             "alignment (perturbed: rotation <= 10 deg, translation <= 5 cm, scale <= 5%"
@@ -286,11 +336,14 @@ def main() -> None:
     )
 
 
-def main_loose(subjects, calib: SelfCalibSettings, resolution: int, seed: int) -> None:
+def main_loose(subjects, calib: SelfCalibSettings, resolution: int, seed: int, keypoint_noise_px: float | None) -> None:
     """`--style loose`: the issue's protocol on every subject, both starts, and its summary line."""
-    print(f"self-calibration on loose clothing (the exact body, 3 views at yaws {LOOSE_YAWS}, {resolution} px)", flush=True)
-    rows = [bench_selfcalib_loose(s, calib, resolution, seed, offset) for s in subjects for offset in (True, False)]
-    print(f"bench_align loose: {len(subjects)} subjects; {loose_summary(rows)}; load {os.getloadavg()[0]:.1f}")
+    kp = "no keypoints" if keypoint_noise_px is None else f"15 keypoints with {keypoint_noise_px} px noise"
+    print(f"self-calibration on loose clothing (the exact body, 3 views at yaws {LOOSE_YAWS}, {resolution} px, {kp})",
+          flush=True)  # fmt: skip
+    rows = [bench_selfcalib_loose(s, calib, resolution, seed, offset, keypoint_noise_px)
+            for s in subjects for offset in (True, False)]  # fmt: skip
+    print(f"bench_align loose: {len(subjects)} subjects, {kp}; {loose_summary(rows)}; load {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":

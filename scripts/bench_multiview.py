@@ -7,13 +7,13 @@ the shards' true cameras and with self-calibrated ones.
         [--seeds 3] [--fusions occlusion,mean,visibility] [--style default|loose] [--out out/bench_multiview]
 
 Data: scripts/bench_train.py's `prepare_data` (the same synthetic subjects, recipe and bake; reused when done,
-so `--out` may be a bench_train folder). Training runs go to OUT/runs/multiview/FUSION_seedS (`train.seed` =
+so `--out` may be a bench_train folder). Training runs go to OUT/runs/multiview/TAGFUSION_seedS (`train.seed` =
 S, `data.views` = 3, `model.fusion` = FUSION) and are reused when finished (done.json); each run's evaluations
 go to its eval_given / eval_selfcalibrated folders and are reused when their settings match (summary.json).
 Self-calibration does not depend on the model: each subject is calibrated once per invocation and its cameras
 reused for every run.
 
-Prints (and writes OUT/bench_multiview.md / .json): seconds per 3-view training step of the model alone per
+Prints (and writes OUT/bench_multiview{TAG}.md / .json): seconds per 3-view training step of the model alone per
 fusion (forward + backward + Adam, one batch held in memory, occlusion gaps included), then one table: rows =
 fusion, then the body fit alone (the body through the same extraction; it uses no camera) and the extraction
 floor; columns = ICON Chamfer / P2S (cm) and normal error, mean +- std over seeds, with given cameras and with
@@ -73,12 +73,13 @@ def parse_args() -> argparse.Namespace:
         help="bake bench_train's perturbed fit copy too (its --fits perturbed recipe: reuses that bench's data)",
     )
     ap.add_argument("--timing-steps", type=int, default=5, help="steps timed per fusion (0: skip the timing)")
+    ap.add_argument("--tag", default="", help="runs go to OUT/runs/multiview/TAG{fusion}_seed{seed} (keeps others)")
     return ap.parse_args()
 
 
 def prepare(args) -> dict[str, Path]:
     """bench_train's data (its recipe, synthesis and bake, resumed)."""
-    extra = bench_train.PERTURBED_COPY if args.perturbed_copy else ""
+    extra = bench_train.PERTURBED_COPIES.format(copies=1) if args.perturbed_copy else ""
     shards, prep = bench_train.prepare_data(args.out, args.train, args.test, args.views, args.size, args.sets,
                                             args.bake_workers, extra, style=args.style)  # fmt: skip
     print(f"data: {args.train} train + {args.test} test subjects ({args.style}), {args.views} views at "
@@ -214,7 +215,7 @@ def main() -> None:
     results: dict[str, list[dict]] = {}
     for fusion in fusions:
         for seed in range(args.seeds):
-            run = args.out / "runs" / "multiview" / f"{fusion}_seed{seed}"
+            run = args.out / "runs" / "multiview" / f"{args.tag}{fusion}_seed{seed}"
             info = train_run(shards["train"], run, run_config(fusion, seed, args), args.epochs)
             entry = {"steps": info["step"], "train_s": info["seconds"]}
             for cameras in CAMERAS:
@@ -229,8 +230,8 @@ def main() -> None:
             f"{f} {s:.2f}" for f, s in timing.items()
         )
     print(text)
-    (args.out / "bench_multiview.md").write_text(text + "\n")
-    (args.out / "bench_multiview.json").write_text(
+    (args.out / f"bench_multiview{args.tag}.md").write_text(text + "\n")
+    (args.out / f"bench_multiview{args.tag}.json").write_text(
         json.dumps({"timing_s_per_step": timing, "runs": results}, indent=1)
     )
 

@@ -42,6 +42,11 @@ VARIANTS = {
     # The prior read from the SeSDF's evolved d instead of the body's d' (the default before the loose split).
     "full_evolved_prior": {"model": {"occupancy_prior_from": "evolved"}},
     "without_sesdf_without_prior": {"model": {"use_sesdf": False, "occupancy_prior_m": 0.0}},
+    # d supervised off the surface too (L_off, docs/sesdf.md "Off-surface SDF"); with the prior from d' or d.
+    "full_off_surface": {"loss": {"lambda_off": 10.0}},
+    "full_off_surface_evolved_prior": {"loss": {"lambda_off": 10.0}, "model": {"occupancy_prior_from": "evolved"}},
+    # Trained on the exact fit or a perturbed copy, uniformly (ICON's augmentation; scripts/bench_perturb.py).
+    "full_mixed_fits": {"data": {"body_fit": "mixed"}},
 }
 
 RECIPE = """name = "bench-train-light"
@@ -57,11 +62,12 @@ surface_points = 5000
 occupancy_points = 5000
 sample_sets = {sets}
 """
-# One ICON-style perturbed copy of every fit (render_configs/loose_heldout.toml's noise): the perturbed rows.
-PERTURBED_COPY = """
+# ICON-style perturbed copies of every fit (the [perturb] section's defaults, render_configs/loose_heldout.toml's
+# noise): the perturbed rows test with copy 0; `data.body_fit = "mixed"` trains on the exact fit or any copy.
+PERTURBED_COPIES = """
 [perturb]
 enabled = true
-copies = 1
+copies = {copies}
 """
 
 
@@ -215,7 +221,7 @@ def eval_run(run: Path, test: Path, fit: str, args, yaws: tuple[float, ...]) -> 
     return means
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, default=None, help="default out/bench_train (out/bench_train_loose)")
     ap.add_argument("--style", default="default", choices=("default", "loose"), help="the synthetic outfits")
@@ -245,7 +251,11 @@ def main() -> None:
     ap.add_argument(
         "--tag", default="", help="runs go to OUT/runs/TAG<variant>_s<seed> (keeps other schedules' runs)"
     )
-    args = ap.parse_args()
+    ap.add_argument(
+        "--perturbed-copies", type=int, default=1,
+        help="[perturb] copies baked per subject (with perturbed fits or a mixed-fit variant; set before the bake)",
+    )  # fmt: skip
+    args = ap.parse_args(argv)
     out = args.out or Path("out/bench_train" if args.style == "default" else "out/bench_train_loose")
 
     import torch
@@ -255,7 +265,8 @@ def main() -> None:
 
     out.mkdir(parents=True, exist_ok=True)
     fits = tuple(args.fits.split(","))
-    extra = PERTURBED_COPY if "perturbed" in fits else ""
+    mixed = any(VARIANTS[v].get("data", {}).get("body_fit") == "mixed" for v in args.variants.split(","))
+    extra = PERTURBED_COPIES.format(copies=args.perturbed_copies) if "perturbed" in fits or mixed else ""
     shards, prep = prepare_data(out, args.train, args.test, args.views, args.size, args.sets, args.bake_workers,
                                 extra, style=args.style)  # fmt: skip
     if args.paper_step:

@@ -110,11 +110,17 @@ class LossConfig:
     lambda_r: float = 0.1
     lambda_d: float = 10.0  # per metre of |d| (d is metric here; the paper's units are normalised)
     lambda_n: float = 0.1
+    # L_off (off by default): per metre of truncated |d - s| at G_o, s the scan distance estimated from the
+    # record's surface samples (sesdf/off_surface.py); both clamped to +-off_surface_clamp_m.
+    lambda_off: float = 0.0
+    off_surface_clamp_m: float = 0.05
 
     def validate(self) -> tuple[str, str] | None:
         for f in dataclasses.fields(self):
             if getattr(self, f.name) < 0:
                 return f.name, "must be >= 0"
+        if self.off_surface_clamp_m <= 0:
+            return "off_surface_clamp_m", "must be > 0 (metres)"
         return None
 
 

@@ -32,10 +32,12 @@ from datagen.api import DatagenError, InputError
 from sesdf.augment import prepare_view
 from sesdf.config import SesdfConfig
 from sesdf.occlusion import view_gaps
+from sesdf.off_surface import approximate_scan_sdf
 
 ARRAY_KEYS = (
     "images", "calib", "points", "body_sdf", "body_normals", "surface_normals", "occupancy_labels", "body_vertices",
 )  # fmt: skip
+OPTIONAL_KEYS = ("gaps", "occupancy_sdf")  # only when the config needs them (multi-view fusion; L_off)
 
 
 def open_dataset(shards: str | Path):
@@ -123,6 +125,10 @@ def make_example(rec, cfg: SesdfConfig, rng: np.random.Generator, train: bool = 
     }
     if needs_gaps(cfg, d.views):
         out["gaps"] = view_gaps(body_v, rec.body_faces, np.stack(raw), points).astype(np.float32)
+    if cfg.loss.lambda_off > 0:  # L_off's target (computed from the whole sample set; draws nothing)
+        out["occupancy_sdf"] = approximate_scan_sdf(
+            s["occupancy_points"][oi], s["occupancy_labels"][oi], s["surface_points"], s["surface_normals"]
+        )
     return out
 
 
@@ -136,8 +142,9 @@ def collate(examples: list[dict]) -> dict:
             out[key] = np.stack([e[key][np.arange(nb) % len(e[key])] for e in examples])
         else:
             out[key] = np.stack([e[key] for e in examples])
-    if "gaps" in examples[0]:
-        out["gaps"] = np.stack([e["gaps"] for e in examples])
+    for key in OPTIONAL_KEYS:
+        if key in examples[0]:
+            out[key] = np.stack([e[key] for e in examples])
     out["num_surface"] = examples[0]["surface_normals"].shape[0]
     return out
 
@@ -157,12 +164,13 @@ class Batch:
     gaps: torch.Tensor | None  # (B, V, N)
     num_surface: int
     ids: list[str] = field(default_factory=list)
+    occupancy_sdf: torch.Tensor | None = None  # (B, No): L_off's target (sesdf/off_surface.py)
 
     @classmethod
     def from_arrays(cls, a: dict) -> Batch:
         t = {k: torch.from_numpy(np.ascontiguousarray(a[k])) for k in ARRAY_KEYS}
-        gaps = torch.from_numpy(a["gaps"]) if "gaps" in a else None
-        return cls(**t, gaps=gaps, num_surface=int(a["num_surface"]), ids=list(a["ids"]))
+        optional = {k: torch.from_numpy(a[k]) if k in a else None for k in OPTIONAL_KEYS}
+        return cls(**t, **optional, num_surface=int(a["num_surface"]), ids=list(a["ids"]))
 
     @property
     def size(self) -> int:
@@ -172,8 +180,10 @@ class Batch:
         if torch.device(device).type == "cpu":
             return self
         moved = {k: getattr(self, k).to(device, non_blocking=True) for k in ARRAY_KEYS}
-        gaps = None if self.gaps is None else self.gaps.to(device, non_blocking=True)
-        return Batch(**moved, gaps=gaps, num_surface=self.num_surface, ids=self.ids)
+        for k in OPTIONAL_KEYS:
+            t = getattr(self, k)
+            moved[k] = None if t is None else t.to(device, non_blocking=True)
+        return Batch(**moved, num_surface=self.num_surface, ids=self.ids)
 
 
 # --- one stream: its shards, shuffled, batched ------------------------------------------------------------

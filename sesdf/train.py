@@ -40,11 +40,14 @@ LOG_FIELDS = (
     "L_s",
     "L_o",
     "L_r",
+    "L_off",
     "d_abs",
     "n_err",
     "records_per_s",
     "seconds",
 )
+
+LOSS_FIELDS = LOG_FIELDS[3:-2]  # the loss terms' columns
 
 
 class NonFiniteLoss(DatagenError):
@@ -74,7 +77,8 @@ def loss_terms(model: SeSDFNet, batch: Batch, cfg: SesdfConfig) -> dict[str, tor
             enc, batch.points, batch.calib, batch.body_sdf, batch.body_normals, batch.gaps, stack
         )
         surface, occupancy = split_prediction(pred, batch.num_surface)
-        terms = sesdf_losses(surface, occupancy, batch.surface_normals, batch.occupancy_labels, cfg.loss)
+        terms = sesdf_losses(surface, occupancy, batch.surface_normals, batch.occupancy_labels, cfg.loss,
+                             batch.occupancy_sdf)  # fmt: skip
         for k, v in terms.items():
             total[k] = total.get(k, 0.0) + v / len(stacks)
     return total
@@ -263,9 +267,11 @@ class _MetricsLog:
         self.every = cfg.train.log_every
         self.bar = bar = _progress(progress)
         self.task = bar.add_task("train", total=total_steps, completed=step, info="") if bar else None
-        new = not path.exists()
+        new = not path.exists() or path.stat().st_size == 0
+        # A resumed run keeps its file's columns (a run begun before a column was added gets no new column).
+        fields = LOG_FIELDS if new else path.read_text().splitlines()[0].split(",")
         self.file = path.open("a", newline="")
-        self.writer = csv.DictWriter(self.file, fieldnames=LOG_FIELDS)
+        self.writer = csv.DictWriter(self.file, fieldnames=fields, extrasaction="ignore")
         if new:
             self.writer.writeheader()
         self.started = self.window_t = time.perf_counter()
@@ -282,7 +288,7 @@ class _MetricsLog:
             return
         now = time.perf_counter()
         rate = self.window_records / max(now - self.window_t, 1e-9)
-        self.writer.writerow({"step": step, "epoch": epoch, "lr": lr, **{k: f"{values[k]:.6g}" for k in LOG_FIELDS[3:9]},
+        self.writer.writerow({"step": step, "epoch": epoch, "lr": lr, **{k: f"{values[k]:.6g}" for k in LOSS_FIELDS},
                               "records_per_s": f"{rate:.3f}", "seconds": f"{now - self.started:.2f}"})  # fmt: skip
         self.file.flush()
         self.window_t, self.window_records = now, 0

@@ -45,6 +45,9 @@ VARIANTS = {
     # d supervised off the surface too (L_off, docs/sesdf.md "Off-surface SDF"); with the prior from d' or d.
     "full_off_surface": {"loss": {"lambda_off": 10.0}},
     "full_off_surface_evolved_prior": {"loss": {"lambda_off": 10.0}, "model": {"occupancy_prior_from": "evolved"}},
+    # A softer prior (logits = f_o - d'/5 cm): far from the body f_o can overturn it with smaller logits.
+    "full_soft_prior": {"model": {"occupancy_prior_m": 0.05}},
+    "without_sesdf_soft_prior": {"model": {"use_sesdf": False, "occupancy_prior_m": 0.05}},
     # Trained on the exact fit or a perturbed copy, uniformly (ICON's augmentation; scripts/bench_perturb.py).
     "full_mixed_fits": {"data": {"body_fit": "mixed"}},
 }

@@ -5,7 +5,7 @@
   `TorchShardMapDataset`, `collate_records` (docs/loading.md).
 - The camera convention: `Camera`, `framing_half_height` (docs/conventions.md).
 - Body features and surface sampling: `body_features`, `sample_surface`, `face_areas_and_normals`,
-  `vertex_normals`; meshes: `read_mesh_geometry`; body fits: `BodyFit`.
+  `vertex_normals`; meshes: `read_mesh_geometry`, `read_mesh_with_normals`; body fits: `BodyFit`.
 - Self-calibration of cameras and body fit from views: `SelfCalibSettings`, `SelfCalibResult`,
   `loose_clothing_settings`, `selfcalibrate`, `relative_yaw_errors`, `write_cameras`.
 - Crash-safe outputs: `atomic_file`, `atomic_write_bytes`, `check_output_folder`; `progress_bar`.
@@ -42,7 +42,7 @@ if TYPE_CHECKING:  # imported on first use (see __getattr__)
     from datagen.sample.surface import face_areas_and_normals, sample_surface
     from datagen.shards.reader import ShardDataset
     from datagen.shards.torch_dataset import TorchShardDataset, TorchShardMapDataset, collate_records
-    from datagen.subjects.meshio import read_mesh_geometry
+    from datagen.subjects.meshio import read_mesh_geometry, read_mesh_with_normals
     from datagen.subjects.normals import vertex_normals
     from datagen.subjects.record import BodyFit
 
@@ -58,6 +58,7 @@ _LAZY = {
     "face_areas_and_normals": "datagen.sample.surface",
     "loose_clothing_settings": "datagen.fit.selfcalib",
     "read_mesh_geometry": "datagen.subjects.meshio",
+    "read_mesh_with_normals": "datagen.subjects.meshio",
     "relative_yaw_errors": "datagen.fit.selfcalib",
     "sample_surface": "datagen.sample.surface",
     "selfcalibrate": "datagen.fit.selfcalib",
@@ -90,6 +91,7 @@ __all__ = [
     "parse_numbers",
     "progress_bar",
     "read_mesh_geometry",
+    "read_mesh_with_normals",
     "read_toml",
     "relative_yaw_errors",
     "run_app",

@@ -1,7 +1,8 @@
 """A picture of a result next to its ground truth, from the shards alone.
 
 Panels per yaw: the input view (shard RGB), the ground truth, the predicted mesh ray-cast
-(sesdf/occlusion.py) and shaded by its face normals. The ground truth is the scan from the shard, ray-cast
+(sesdf/occlusion.py) and shaded by the mesh file's own vertex normals (a reconstruction's gradient normals,
+its OBJ `vn`) or, for a file without them, by its face normals. The ground truth is the scan from the shard, ray-cast
 the same way with its ground-truth normals blended smoothly; a shard baked without the scan falls back to
 its G_s samples splatted with their normals (speckled where the samples are sparse). Normals are shown in
 camera space (x right, y up, z towards the viewer) as colours n * 0.5 + 0.5.
@@ -93,10 +94,12 @@ def save_png(path: str | Path, image: np.ndarray) -> Path:
 
 
 def result_picture(
-    rec, vertices: np.ndarray, faces: np.ndarray, view_indices: list[int], size: int = 256
+    rec, vertices: np.ndarray, faces: np.ndarray, view_indices: list[int], size: int = 256,
+    vertex_normals: np.ndarray | None = None,
 ) -> np.ndarray:
     """Rows: one per view index of the shard record: input | ground truth (the scan, or the G_s samples of a
-    shard without it) | prediction."""
+    shard without it) | prediction (shaded by `vertex_normals` where given, e.g. a reconstruction's gradient
+    normals, else by its faces)."""
     rows = []
     for i in view_indices:
         view = rec.view(i)
@@ -105,7 +108,7 @@ def result_picture(
         big = Camera(int(round(cam.width * scale)), size, cam.yaw_deg, cam.pitch_deg, cam.projection, cam.half_height,
                      cam.fov_deg, cam.distance, cam.target)  # fmt: skip
         rgb = np.asarray(Image.fromarray(view.rgb).resize((big.width, big.height), Image.BILINEAR))
-        rows.append([rgb, ground_truth_image(rec, big), mesh_normal_image(vertices, faces, big)])
+        rows.append([rgb, ground_truth_image(rec, big), mesh_normal_image(vertices, faces, big, vertex_normals)])
     return comparison_sheet(rows)
 
 
@@ -123,7 +126,7 @@ def ground_truth_image(rec, camera: Camera) -> np.ndarray:
 def preview_file(mesh: str | Path, shards: str | Path, subject: str, out: str | Path, yaws: tuple[float, ...],
                  size: int) -> Path:  # fmt: skip
     """The `sesdf preview` command."""
-    from datagen.api import InputError, read_mesh_geometry
+    from datagen.api import InputError, read_mesh_with_normals
     from sesdf.data import open_dataset
     from sesdf.evaluate import nearest_views
 
@@ -131,5 +134,7 @@ def preview_file(mesh: str | Path, shards: str | Path, subject: str, out: str | 
     if subject not in ds.subject_ids:
         raise InputError(f"no subject {subject!r} in these shards", shards)
     rec = ds.subject(subject)
-    v, f = read_mesh_geometry(mesh, "mesh")
-    return save_png(out, result_picture(rec, v, f, nearest_views(rec.yaws_deg, yaws), size))
+    v, f, normals = read_mesh_with_normals(mesh, "mesh")  # the reconstruction's vn (gradient normals) if saved
+    if normals is not None:
+        normals = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    return save_png(out, result_picture(rec, v, f, nearest_views(rec.yaws_deg, yaws), size, normals))

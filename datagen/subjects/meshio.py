@@ -71,8 +71,17 @@ def read_scan(path: str | Path, texture: str | Path | None = None,
 
 def read_mesh_geometry(path: str | Path, what: str = "body mesh") -> tuple[np.ndarray, np.ndarray]:
     """Vertices and faces only, in the file's vertex order (a body mesh's rows must match its model's)."""
-    path = Path(path)
-    return _geometry(_load_trimesh(path, what, maintain_order=True))
+    return read_mesh_with_normals(path, what)[:2]
+
+
+def read_mesh_with_normals(
+    path: str | Path, what: str = "mesh"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Vertices, faces (the file's vertex order) and the file's own vertex normals (None where it has none:
+    never computed here, so a caller can tell a reconstruction's gradient normals from none)."""
+    mesh = _load_trimesh(Path(path), what, maintain_order=True)
+    vertices, faces = _geometry(mesh)
+    return vertices, faces, _file_normals(mesh, len(vertices))
 
 
 def read_texture(path: Path, what: str = "texture") -> np.ndarray:

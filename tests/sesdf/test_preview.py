@@ -65,3 +65,27 @@ def test_preview_ground_truth_is_the_scan_without_speckle_holes(tiny_shards, tmp
     out = preview_file(mesh, tiny_shards, "synth_0002", tmp_path / "p.png", (0.0,), 64)
     sheet = np.asarray(Image.open(out).convert("RGB"))
     assert np.array_equal(sheet[4:68, 72:136], panel)  # the command's middle panel is the scan's
+
+
+def test_preview_shades_a_reconstruction_by_the_normals_saved_with_it(tiny_shards, tmp_path):
+    """`sesdf preview` reads the mesh file's own vn (a reconstruction's gradient normals) and shades by them; a
+    file without vn is shaded by its faces. On a coarse sphere, smooth normals differ from the facets."""
+    from PIL import Image
+
+    from datagen.api import read_mesh_with_normals
+    from sesdf.preview import preview_file
+    from sesdf.reconstruct import save_mesh
+
+    v, f = sphere_mesh(0.3, 1)
+    n = v / np.linalg.norm(v, axis=1, keepdims=True)
+    smooth, plain = save_mesh(tmp_path / "smooth.obj", v, f, n), save_mesh(tmp_path / "plain.obj", v, f)
+    rv, rf, rn = read_mesh_with_normals(smooth)
+    assert np.allclose(rv, v, atol=1e-6) and np.array_equal(rf, f)
+    assert rn is not None and np.allclose(rn / np.linalg.norm(rn, axis=1, keepdims=True), n, atol=1e-5)
+    assert read_mesh_with_normals(plain)[2] is None  # never computed where the file has none
+    sheets = [np.asarray(Image.open(preview_file(m, tiny_shards, "synth_0002", tmp_path / f"{m.stem}.png", (0.0,),
+                                                 64)).convert("RGB")) for m in (smooth, plain)]  # fmt: skip
+    prediction = [s[4:68, 140:204].astype(int) for s in sheets]
+    covered = (prediction[1] != 255).any(axis=2)
+    assert covered.sum() > 200 and np.array_equal(covered, (prediction[0] != 255).any(axis=2))
+    assert np.abs(prediction[0] - prediction[1])[covered].max() > 20  # smooth shading, not the facets

@@ -47,13 +47,7 @@ REFERENCE = "occlusion"  # the paper's fusion, the one the others are compared w
 def parse_args() -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, default=Path("out/bench_multiview"))
-    ap.add_argument("--train", type=int, default=24)
-    ap.add_argument("--test", type=int, default=6)
-    ap.add_argument("--views", type=int, default=40, help="rendered views per subject (40 = 9 degrees apart)")
-    ap.add_argument("--size", type=int, default=128)
-    ap.add_argument("--sets", type=int, default=2, help="sample sets per subject")
-    ap.add_argument("--bake-workers", type=int, default=2)
-    ap.add_argument("--style", choices=("default", "loose"), default="default", help="synthetic outfits")
+    bench_train.add_data_arguments(ap)  # the same data as bench_train
     ap.add_argument("--epochs", type=int, default=30)
     ap.add_argument("--lr-step-epochs", type=int, default=None, help="override train.lr_step_epochs")
     ap.add_argument("--seeds", type=int, default=3, help="train.seed = 0 .. SEEDS - 1 per fusion")

@@ -224,15 +224,22 @@ def eval_run(run: Path, test: Path, fit: str, args, yaws: tuple[float, ...]) -> 
     return means
 
 
-def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", type=Path, default=None, help="default out/bench_train (out/bench_train_loose)")
+def add_data_arguments(ap: argparse.ArgumentParser) -> None:
+    """The options `prepare_data` reads (subjects, outfits, recipe size, bake workers): every benchmark on this
+    data takes the same ones."""
     ap.add_argument("--style", default="default", choices=("default", "loose"), help="the synthetic outfits")
     ap.add_argument("--train", type=int, default=24)
     ap.add_argument("--test", type=int, default=6)
     ap.add_argument("--views", type=int, default=40, help="rendered views per subject (40 = 9 degrees apart)")
     ap.add_argument("--size", type=int, default=128)
     ap.add_argument("--sets", type=int, default=2, help="sample sets per subject")
+    ap.add_argument("--bake-workers", type=int, default=2)
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", type=Path, default=None, help="default out/bench_train (out/bench_train_loose)")
+    add_data_arguments(ap)
     ap.add_argument("--epochs", type=int, default=50)
     ap.add_argument("--steps", type=int, default=None, help="train this many steps instead of --epochs")
     ap.add_argument("--variants", default="full,without_sesdf,2d_only")
@@ -244,7 +251,6 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--eval-samples", type=int, default=5000)
     ap.add_argument("--yaws", default="0,45,90,135,180,225,270,315")
     ap.add_argument("--normal-image-size", type=int, default=None, help="ICON normal images (default: 512)")
-    ap.add_argument("--bake-workers", type=int, default=2)
     ap.add_argument(
         "--report-only", action="store_true", help="tabulate the finished runs only (train nothing)"
     )

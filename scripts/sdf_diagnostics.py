@@ -64,8 +64,7 @@ def run_figures(run: Path, shards: Path, fit: str) -> dict[str, float]:
     from datagen.api import ShardDataset
     from sesdf.reconstruct import load_model
 
-    model, cfg = load_model(run, device="cpu")
-    model.eval()
+    model, cfg = load_model(run, device="cpu")  # in eval mode
     # Every stored point of one sample set (5,000 + 5,000 in the benchmark recipes); the body fit asked for.
     data = replace(cfg.data, surface_points=5000, occupancy_points=5000, views=1, body_fit=fit)
     cfg = replace(cfg, data=data)

@@ -24,9 +24,11 @@ def mesh_normal_image(
     vertices: np.ndarray, faces: np.ndarray, camera: Camera, vertex_normals: np.ndarray | None = None
 ) -> np.ndarray:
     """(H, W, 3) uint8: the mesh seen by `camera`, coloured by camera-space normals (the faces', or
-    `vertex_normals` blended across each face); white background."""
+    `vertex_normals`, made unit length, blended across each face); white background."""
     if vertex_normals is not None:
-        world, hit = render_normals(vertices, faces, vertex_normals, camera)
+        n = np.asarray(vertex_normals, dtype=np.float64)  # a file's raw vn need not be unit length
+        n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+        world, hit = render_normals(vertices, faces, n, camera)
         img = np.full((camera.height * camera.width, 3), 255, np.uint8)
         n = camera.normals_to_camera(world.reshape(-1, 3)[hit.ravel()])
         img[hit.ravel()] = np.clip((n * 0.5 + 0.5) * 255, 0, 255).astype(np.uint8)
@@ -135,6 +137,4 @@ def preview_file(mesh: str | Path, shards: str | Path, subject: str, out: str | 
         raise InputError(f"no subject {subject!r} in these shards", shards)
     rec = ds.subject(subject)
     v, f, normals = read_mesh_with_normals(mesh, "mesh")  # the reconstruction's vn (gradient normals) if saved
-    if normals is not None:
-        normals = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
     return save_png(out, result_picture(rec, v, f, nearest_views(rec.yaws_deg, yaws), size, normals))

@@ -260,6 +260,12 @@ def _checkpoint_state(
     }
 
 
+def _header(path: Path) -> list[str]:
+    """The column names on a CSV file's first line (read alone, not the whole log)."""
+    with path.open(newline="") as f:
+        return next(csv.reader(f))
+
+
 class _MetricsLog:
     """metrics.csv, a row every `every` steps with the records per second since the last row, and the bar."""
 
@@ -269,7 +275,7 @@ class _MetricsLog:
         self.task = bar.add_task("train", total=total_steps, completed=step, info="") if bar else None
         new = not path.exists() or path.stat().st_size == 0
         # A resumed run keeps its file's columns (a run begun before a column was added gets no new column).
-        fields = LOG_FIELDS if new else path.read_text().splitlines()[0].split(",")
+        fields = LOG_FIELDS if new else _header(path)
         self.file = path.open("a", newline="")
         self.writer = csv.DictWriter(self.file, fieldnames=fields, extrasaction="ignore")
         if new:

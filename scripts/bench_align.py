@@ -143,21 +143,24 @@ def keypoint_yaw_bound_deg(body, camera: Camera, noise_px: float) -> float:
     return noise_px / float(np.linalg.norm(informative))
 
 
+def scan_masks(subject, yaws, resolution: int, seed: int) -> tuple[list[Camera], list[np.ndarray]]:
+    """The true cameras (orthographic, pitch 0, framing the clothed scan) at `yaws` and the scan's masks."""
+    lo, hi = subject.scan.vertices.min(0), subject.scan.vertices.max(0)
+    half = framing_half_height(float(np.max(hi - lo)), 0.8)
+    truth = [Camera(resolution, resolution, yaw_deg=float(y), half_height=half, target=tuple((lo + hi) / 2))
+             for y in yaws]  # fmt: skip
+    renderer = SilhouetteRenderer(subject.scan.faces, truth, spp=16)
+    return truth, [renderer.render(subject.scan.vertices, k, seed=seed) for k in range(len(truth))]
+
+
 def bench_selfcalib(
     subject, views: int, settings: SelfCalibSettings, resolution: int, seed: int, keypoints: bool
 ) -> dict:
     """Masks of the clothed scan at unknown yaws; the exact body; initial cameras up to 10 deg off.
     With `keypoints`: the body's 15 main joints projected by the true cameras, 1.5 px noise."""
     rng = np.random.default_rng([seed, views])
-    lo, hi = subject.scan.vertices.min(0), subject.scan.vertices.max(0)
-    half = framing_half_height(float(np.max(hi - lo)), 0.8)
     yaws = (rng.uniform(0, 360) + np.arange(views) * 360.0 / views + rng.uniform(-15, 15, views)) % 360
-    truth = [
-        Camera(resolution, resolution, yaw_deg=float(y), half_height=half, target=tuple((lo + hi) / 2))
-        for y in yaws
-    ]
-    scan_renderer = SilhouetteRenderer(subject.scan.faces, truth, spp=16)
-    masks = [scan_renderer.render(subject.scan.vertices, k, seed=seed) for k in range(views)]
+    truth, masks = scan_masks(subject, yaws, resolution, seed)
     zoom = rng.uniform(0.97, 1.03)  # one camera model, its scale 3% off; every view's pose off
     start = [
         replace(c, yaw_deg=c.yaw_deg + rng.uniform(-10, 10), half_height=c.half_height * zoom,
@@ -190,11 +193,7 @@ def bench_selfcalib_loose(
     `keypoint_noise_px`, simulated detector keypoints (`simulated_keypoints`) too.
     Returns the largest relative-yaw error, the largest |pitch| error and the mean IoU before/after."""
     rng = np.random.default_rng([seed, 225])
-    lo, hi = subject.scan.vertices.min(0), subject.scan.vertices.max(0)
-    half = framing_half_height(float(np.max(hi - lo)), 0.8)
-    truth = [Camera(resolution, resolution, yaw_deg=y, half_height=half, target=tuple((lo + hi) / 2)) for y in LOOSE_YAWS]
-    scan_renderer = SilhouetteRenderer(subject.scan.faces, truth, spp=16)
-    masks = [scan_renderer.render(subject.scan.vertices, k, seed=seed) for k in range(len(truth))]
+    truth, masks = scan_masks(subject, LOOSE_YAWS, resolution, seed)
     turns = rng.uniform(10, 12, len(truth)) * rng.choice([-1.0, 1.0], len(truth))
     start = [replace(c, yaw_deg=c.yaw_deg + float(d)) for c, d in zip(truth, turns, strict=True)] if offset else truth
     kps, bound = None, None

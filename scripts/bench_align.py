@@ -264,6 +264,10 @@ def main() -> None:
         help="default style: no alignment and only the clothed-mask self-calibration rows",
     )  # fmt: skip
     args = parser.parse_args()
+    if args.keypoint_noise is not None and args.keypoint_noise < 0:
+        parser.error("--keypoint-noise must be >= 0 (pixels)")
+    if args.keypoint_weight is not None and args.keypoint_weight < 0:
+        parser.error("--keypoint-weight must be >= 0")
     count = args.subjects or (1 if args.quick else 4)
     pose = not args.no_pose
     settings = replace(quick_settings() if args.quick else AlignSettings(), pose=pose)

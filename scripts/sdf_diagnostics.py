@@ -98,4 +98,9 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from datagen.api import DatagenError
+
+    try:
+        main()
+    except DatagenError as e:  # a run without checkpoints, a missing shard folder: one line, no traceback
+        sys.exit(f"sdf_diagnostics: {e}")

@@ -87,7 +87,9 @@ def test_the_clothing_layer_explains_a_coat_and_frees_the_yaws():
     naked = selfcalibrate(masks, start, body, replace(SETTINGS, clothing=False))
     dressed = selfcalibrate(masks, start, body, replace(SETTINGS, lr_clothing=0.006, clothing_smoothness=5.0))
     assert naked.offsets is None and dressed.offsets.shape == (len(v),)
-    assert relative_yaw_error(dressed.cameras) < 3.5
+    # Dr.Jit's threaded gradient scatter-adds sum in a varying order, so the recovered yaw varies run to run:
+    # 2.9-3.5 deg over 9 runs here (CI saw 3.53). The bound keeps a margin over that spread; naked is ~16 deg.
+    assert relative_yaw_error(dressed.cameras) < 4.5
     assert relative_yaw_error(dressed.cameras) < relative_yaw_error(naked.cameras) / 3
     assert 0.025 < float(np.median(dressed.offsets)) < 0.06  # most of the coat, found from 3 masks
     assert np.mean(dressed.iou_after) > np.mean(naked.iou_after) + 0.05

@@ -110,24 +110,32 @@ def bench_alignment(subjects, settings: AlignSettings, pose_noise: bool, seed: i
 KEYPOINT_JOINTS = ("root", "neck01", "head", "shoulder01.L", "shoulder01.R", "lowerarm01.L", "lowerarm01.R",
                    "wrist.L", "wrist.R", "upperleg01.L", "upperleg01.R", "lowerleg01.L", "lowerleg01.R", "foot.L",
                    "foot.R")  # fmt: skip
+# What a detector gives, as ANNY joints: "main", the 15 body joints; "body25", those plus the eyes and the big and
+# small toes, the BODY_25 points that lie off the skeleton's plane (ANNY has no nose, ear or heel joint).
+KEYPOINT_SETS = {
+    "main": KEYPOINT_JOINTS,
+    "body25": KEYPOINT_JOINTS + ("eye.L", "eye.R", "toe1-1.L", "toe1-1.R", "toe5-1.L", "toe5-1.R"),
+}
 
 
-def simulated_keypoints(body, truth: list[Camera], settings: SelfCalibSettings, rng, noise_px: float):
-    """A keypoint detector's output, simulated: the body's 15 main joints (KEYPOINT_JOINTS) projected by the true
+def simulated_keypoints(
+    body, truth: list[Camera], settings: SelfCalibSettings, rng, noise_px: float, joints=KEYPOINT_JOINTS
+):  # fmt: skip
+    """A keypoint detector's output, simulated: the body's `joints` (a KEYPOINT_SETS entry) projected by the true
     cameras plus Gaussian noise of `noise_px` pixels, confidence 1 (a detector also guesses hidden joints).
     Returns the settings naming those joints and the per-view (J, 3) keypoints."""
-    rows = [joint_index(j) for j in KEYPOINT_JOINTS]
+    rows = [joint_index(j) for j in joints]
     kps = [np.c_[c.project(body.joints[rows])[0] + rng.normal(0, noise_px, (len(rows), 2)), np.ones(len(rows))]
            for c in truth]  # fmt: skip
     return replace(settings, keypoint_joints=tuple(rows)), kps
 
 
-def keypoint_yaw_bound_deg(body, camera: Camera, noise_px: float) -> float:
-    """The Cramer-Rao bound on one view's yaw from KEYPOINT_JOINTS alone: the standard deviation (degrees) that
+def keypoint_yaw_bound_deg(body, camera: Camera, noise_px: float, joints=KEYPOINT_JOINTS) -> float:
+    """The Cramer-Rao bound on one view's yaw from the keypoints `joints` alone: the standard deviation (deg) that
     `noise_px` Gaussian keypoint noise leaves, with the view's target and scale free (their directions projected
     out of d(pixels)/d(yaw)). A front view of a skeleton is nearly flat in depth, so its yaw moves the joints only
     by their depth offsets and the bound is wide (docs/alignment.md "Keypoints on loose clothing")."""
-    joints = body.joints[[joint_index(j) for j in KEYPOINT_JOINTS]]
+    joints = body.joints[[joint_index(j) for j in joints]]
 
     def pixels(cam: Camera) -> np.ndarray:
         return cam.project(joints)[0].ravel()
@@ -186,11 +194,12 @@ LOOSE_YAWS = (0.0, 90.0, 225.0)  # issue 14 item 4's real suit scan: 3 views at 
 
 
 def bench_selfcalib_loose(
-    subject, settings: SelfCalibSettings, resolution: int, seed: int, offset: bool, keypoint_noise_px: float | None
+    subject, settings: SelfCalibSettings, resolution: int, seed: int, offset: bool, keypoint_noise_px: float | None,
+    keypoint_joints=KEYPOINT_JOINTS,
 ) -> dict:
     """The issue's protocol: masks of the clothed scan from 3 views at yaws 0/90/225 (pitch 0, exact framing),
     the exact body; every initial yaw 10-12 deg off (random sign) with `offset`, else the exact cameras; with
-    `keypoint_noise_px`, simulated detector keypoints (`simulated_keypoints`) too.
+    `keypoint_noise_px`, simulated detector keypoints of `keypoint_joints` (`simulated_keypoints`) too.
     Returns the largest relative-yaw error, the largest |pitch| error and the mean IoU before/after."""
     rng = np.random.default_rng([seed, 225])
     truth, masks = scan_masks(subject, LOOSE_YAWS, resolution, seed)
@@ -198,9 +207,9 @@ def bench_selfcalib_loose(
     start = [replace(c, yaw_deg=c.yaw_deg + float(d)) for c, d in zip(truth, turns, strict=True)] if offset else truth
     kps, bound = None, None
     if keypoint_noise_px is not None:
-        bound = [keypoint_yaw_bound_deg(subject.body, c, keypoint_noise_px) for c in truth]
+        bound = [keypoint_yaw_bound_deg(subject.body, c, keypoint_noise_px, keypoint_joints) for c in truth]
         settings, kps = simulated_keypoints(subject.body, truth, settings, np.random.default_rng([seed, 226]),
-                                            keypoint_noise_px)  # fmt: skip
+                                            keypoint_noise_px, keypoint_joints)  # fmt: skip
     t0 = time.perf_counter()
     result = selfcalibrate(masks, start, subject.body, settings, keypoints=kps)
     row = {
@@ -253,7 +262,11 @@ def main() -> None:
     )  # fmt: skip
     parser.add_argument(
         "--keypoint-noise", type=float, default=None, metavar="PX",
-        help="--style loose: also give simulated detector keypoints (15 joints, this Gaussian noise in pixels)",
+        help="--style loose: also give simulated detector keypoints (this Gaussian noise in pixels)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--keypoint-set", choices=tuple(KEYPOINT_SETS), default="main",
+        help="with --keypoint-noise: main (15 body joints) or body25 (+ eyes, big and small toes)",
     )  # fmt: skip
     parser.add_argument(
         "--keypoint-weight", type=float, default=None,
@@ -287,7 +300,8 @@ def main() -> None:
         folders = synthesize_dataset(Path(tmp), count, args.seed, SynthOptions(texture_size=64, style=args.style))
         subjects = [to_canonical(load_subject(f)) for f in folders]
         if args.style == "loose":
-            main_loose(subjects, calib, 128 if args.quick else 256, args.seed, args.keypoint_noise)
+            main_loose(subjects, calib, 128 if args.quick else 256, args.seed, args.keypoint_noise,
+                       KEYPOINT_SETS[args.keypoint_set])  # fmt: skip
             return
         print(
             "alignment (perturbed: rotation <= 10 deg, translation <= 5 cm, scale <= 5%"
@@ -339,12 +353,14 @@ def main() -> None:
     )
 
 
-def main_loose(subjects, calib: SelfCalibSettings, resolution: int, seed: int, keypoint_noise_px: float | None) -> None:
+def main_loose(
+    subjects, calib: SelfCalibSettings, resolution: int, seed: int, keypoint_noise_px: float | None, joints
+) -> None:  # fmt: skip
     """`--style loose`: the issue's protocol on every subject, both starts, and its summary line."""
-    kp = "no keypoints" if keypoint_noise_px is None else f"15 keypoints with {keypoint_noise_px} px noise"
+    kp = "no keypoints" if keypoint_noise_px is None else f"{len(joints)} keypoints with {keypoint_noise_px} px noise"
     print(f"self-calibration on loose clothing (the exact body, 3 views at yaws {LOOSE_YAWS}, {resolution} px, {kp})",
           flush=True)  # fmt: skip
-    rows = [bench_selfcalib_loose(s, calib, resolution, seed, offset, keypoint_noise_px)
+    rows = [bench_selfcalib_loose(s, calib, resolution, seed, offset, keypoint_noise_px, joints)
             for s in subjects for offset in (True, False)]  # fmt: skip
     print(f"bench_align loose: {len(subjects)} subjects, {kp}; {loose_summary(rows)}; load {os.getloadavg()[0]:.1f}")
 

@@ -75,7 +75,8 @@ def prepare(args) -> dict[str, Path]:
     """bench_train's data (its recipe, synthesis and bake, resumed)."""
     extra = bench_train.PERTURBED_COPIES.format(copies=1) if args.perturbed_copy else ""
     shards, prep = bench_train.prepare_data(args.out, args.train, args.test, args.views, args.size, args.sets,
-                                            args.bake_workers, extra, style=args.style)  # fmt: skip
+                                            args.bake_workers, extra, style=args.style,
+                                            test_from=args.test_from)  # fmt: skip
     print(f"data: {args.train} train + {args.test} test subjects ({args.style}), {args.views} views at "
           f"{args.size}px; synth {prep['synth_s']:.0f} s, bake {prep['bake_s']:.0f} s (skipped when done)", flush=True)  # fmt: skip
     return shards

@@ -76,9 +76,12 @@ copies = {copies}
 
 def prepare_data(
     out: Path, n_train: int, n_test: int, views: int, size: int, sets: int, workers: int, extra_recipe: str = "",
-    style: str = "default",
+    style: str = "default", test_from: int | None = None,
 ):  # fmt: skip
-    """Synthesise (or reuse) the subjects and bake train/test shards; `extra_recipe` is appended to the recipe."""
+    """Synthesise (or reuse) the subjects and bake train/test shards; `extra_recipe` is appended to the recipe.
+    The held-out subjects are synth indices test_from .. test_from + n_test - 1 (default: right after the training
+    ones); the training split is the other n_train of the first n_train + n_test, so a larger training split can
+    keep the held-out subjects of a smaller one."""
     from datagen.run.bake import bake
     from datagen.subjects.prepare import SubjectOptions
     from datagen.synth.generate import SynthOptions, synthesize_dataset
@@ -88,7 +91,10 @@ def prepare_data(
         out / "subjects", n_train + n_test, seed=0, options=SynthOptions(texture_size=512, style=style)
     )
     t_synth = time.perf_counter() - t0
-    splits = {"train": folders[:n_train], "test": folders[n_train:]}
+    start = n_train if test_from is None else test_from
+    if not 0 <= start <= n_train:
+        raise SystemExit(f"--test-from must lie in 0..{n_train} (the held-out subjects must be among the synthesised)")
+    splits = {"train": folders[:start] + folders[start + n_test:], "test": folders[start:start + n_test]}
     recipe = out / "recipe.toml"
     recipe.write_text(RECIPE.format(views=views, size=size, sets=sets) + extra_recipe)
     shards, t_bake = {}, 0.0
@@ -234,6 +240,11 @@ def add_data_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--size", type=int, default=128)
     ap.add_argument("--sets", type=int, default=2, help="sample sets per subject")
     ap.add_argument("--bake-workers", type=int, default=2)
+    ap.add_argument(
+        "--test-from", type=int, default=None, metavar="K",
+        help="held-out subjects are synth indices K..K+test-1 (default: --train): a larger --train keeps the "
+        "held-out subjects of a smaller split with --test-from set to that split's --train",
+    )  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -277,7 +288,7 @@ def main(argv: list[str] | None = None) -> None:
     mixed = any(VARIANTS[v].get("data", {}).get("body_fit") == "mixed" for v in args.variants.split(","))
     extra = PERTURBED_COPIES.format(copies=args.perturbed_copies) if "perturbed" in fits or mixed else ""
     shards, prep = prepare_data(out, args.train, args.test, args.views, args.size, args.sets, args.bake_workers,
-                                extra, style=args.style)  # fmt: skip
+                                extra, style=args.style, test_from=args.test_from)  # fmt: skip
     if args.paper_step:
         print(
             f"paper preset, batch 1, 5,000 + 5,000 points, 512x512 input: {json.dumps(paper_step(shards['train']))}"

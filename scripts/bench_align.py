@@ -116,6 +116,10 @@ KEYPOINT_SETS = {
     "main": KEYPOINT_JOINTS,
     "body25": KEYPOINT_JOINTS + ("eye.L", "eye.R", "toe1-1.L", "toe1-1.R", "toe5-1.L", "toe5-1.R"),
 }
+# A whole-body detector (OpenPose's hands, COCO-WholeBody) adds the hands: each finger's base and tip.
+KEYPOINT_SETS["body25_hands"] = KEYPOINT_SETS["body25"] + tuple(
+    f"finger{k}-{s}.{side}" for side in "LR" for k in range(1, 6) for s in (1, 3)
+)
 
 
 def simulated_keypoints(
@@ -266,7 +270,8 @@ def main() -> None:
     )  # fmt: skip
     parser.add_argument(
         "--keypoint-set", choices=tuple(KEYPOINT_SETS), default="main",
-        help="with --keypoint-noise: main (15 body joints) or body25 (+ eyes, big and small toes)",
+        help="with --keypoint-noise: main (15 body joints), body25 (+ eyes, big and small toes) or body25_hands "
+        "(+ the base and tip of every finger)",
     )  # fmt: skip
     parser.add_argument(
         "--keypoint-weight", type=float, default=None,

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh
+from PIL import Image
 from typer.testing import CliRunner
 
 from datagen.cli import app
@@ -26,15 +28,28 @@ from tests.synth.test_generate import FILES
 LOOSE = dataclasses.replace(SMALL, style="loose")
 ROOT = Path(__file__).resolve().parents[2]
 LOOSE_GARMENTS = {"maxi_dress", "dress", "long_skirt", "wide_trousers", "long_coat"}
-# SHA-256 of synth_0000 (seed 0, SMALL options) as written before outfit styles existed: the default keeps its bytes.
-DEFAULT_SUBJECT_0 = {
-    "body.npz": "11a1446fd5fe00cb4b8f9c2de8d6bfa443ac65a2faa6370965e14325067551a9",
-    "body.ply": "915403c89c7460b2af2ac3931d0fc648f3bf07f60e3979144e157a5cc05c1b41",
-    "regions.png": "5888edd722bbc2e6280edc3db5ae4fa04fb6556f5a57496e4610a9dd526ffed8",
+# synth_0000 (seed 0, SMALL options) of the default style, as written before outfit styles existed, pinned by
+# what survives a change of CPU: its subject.toml and scan.mtl bytes (outfit, pose, phenotypes, colours) and the
+# other files' sizes and statistics. Their bytes are not pinned: numpy's SIMD kernels (AVX2 against AVX-512)
+# and BLAS threading move float results in the last bits, and garment faces can come out in another order
+# (measured: NPY_DISABLE_CPU_FEATURES=X86_V3 changed scan.obj's bytes and face order, not its statistics).
+DEFAULT_SUBJECT_0_BYTES = {
     "scan.mtl": "8d1da7ef39d52b0c67cf8bc1d5b511911a93c33cb1aac52eee0dc383eb6533d9",
-    "scan.obj": "e2bdb686c71f95aed5c65d2e36d9a91186758a9ae11aeee8c7ec15f27f4c6839",
     "subject.toml": "f661bc8018d5b391535e8b9633dbebdd96411fa54ade0c254248b5d813e89764",
-    "texture.png": "c995ba9742df7a9cbc9e717669a8b357564b17bdaf664c02898f202a1492c73c",
+}
+DEFAULT_SUBJECT_0_PARAM_SUMS = {
+    "body_pose": 3.5049945416229598, "global_rotation": 0.1735590090630265, "global_translation": 0.0,
+    "hand_pose": 4.3494053886400685, "head_pose": -0.0992723501715047, "shape": 2.7507938246348624,
+}  # fmt: skip
+# name: (vertices, faces, vertex coordinate sums (m), sum of squared coordinates (m^2))
+DEFAULT_SUBJECT_0_MESHES = {
+    "scan.obj": (22186, 40680, (590.491318, 1721.055187, 2961.451405), 6524.456025),
+    "body.ply": (13718, 27420, (435.853231, 2263.623122, 2225.401886), 4769.392984),
+}
+# name: per-channel mean of the image, number of distinct values (colours / region labels)
+DEFAULT_SUBJECT_0_IMAGES = {
+    "texture.png": ((165.990631, 143.097977, 121.730789), 3576),
+    "regions.png": ((2.456451,), 7),
 }
 
 
@@ -46,9 +61,26 @@ def loose_dataset(tmp_path_factory):
     return out
 
 
-def test_the_default_style_keeps_its_bytes(clean_dataset):
-    got = {n: hashlib.sha256((clean_dataset / "synth_0000" / n).read_bytes()).hexdigest() for n in FILES}
-    assert got == DEFAULT_SUBJECT_0
+def test_the_default_style_is_what_it_was_before_styles(clean_dataset):
+    folder = clean_dataset / "synth_0000"
+    got = {n: hashlib.sha256((folder / n).read_bytes()).hexdigest() for n in DEFAULT_SUBJECT_0_BYTES}
+    assert got == DEFAULT_SUBJECT_0_BYTES
+    params = np.load(folder / "body.npz")
+    assert sorted(params.files) == sorted(DEFAULT_SUBJECT_0_PARAM_SUMS)
+    for key, total in DEFAULT_SUBJECT_0_PARAM_SUMS.items():
+        assert float(params[key].sum()) == pytest.approx(total, abs=1e-9), key
+    for name, (n_vertices, n_faces, sums, squares) in DEFAULT_SUBJECT_0_MESHES.items():
+        mesh = trimesh.load(folder / name, process=False, force="mesh")
+        vertices = np.asarray(mesh.vertices, dtype=np.float64)
+        assert (len(vertices), len(mesh.faces)) == (n_vertices, n_faces), name
+        # 1e-4 m over ~20k vertices: last-digit rounding passes, any moved garment or body does not.
+        np.testing.assert_allclose(vertices.sum(0), sums, atol=1e-4, err_msg=name)
+        assert float((vertices**2).sum()) == pytest.approx(squares, abs=1e-4), name
+    for name, (means, distinct) in DEFAULT_SUBJECT_0_IMAGES.items():
+        pixels = np.asarray(Image.open(folder / name))
+        pixels = pixels.reshape(-1, pixels.shape[-1] if pixels.ndim == 3 else 1)
+        np.testing.assert_allclose(pixels.mean(0), means, atol=0.05, err_msg=name)
+        assert abs(len(np.unique(pixels, axis=0)) - distinct) <= distinct // 100, name
 
 
 def test_loose_subjects_record_their_style_and_wear_only_loose_garments(loose_dataset, clean_dataset):

@@ -111,15 +111,11 @@ KEYPOINT_JOINTS = ("root", "neck01", "head", "shoulder01.L", "shoulder01.R", "lo
                    "wrist.L", "wrist.R", "upperleg01.L", "upperleg01.R", "lowerleg01.L", "lowerleg01.R", "foot.L",
                    "foot.R")  # fmt: skip
 # What a detector gives, as ANNY joints: "main", the 15 body joints; "body25", those plus the eyes and the big and
-# small toes, the BODY_25 points that lie off the skeleton's plane (ANNY has no nose, ear or heel joint).
-KEYPOINT_SETS = {
-    "main": KEYPOINT_JOINTS,
-    "body25": KEYPOINT_JOINTS + ("eye.L", "eye.R", "toe1-1.L", "toe1-1.R", "toe5-1.L", "toe5-1.R"),
-}
-# A whole-body detector (OpenPose's hands, COCO-WholeBody) adds the hands: each finger's base and tip.
-KEYPOINT_SETS["body25_hands"] = KEYPOINT_SETS["body25"] + tuple(
-    f"finger{k}-{s}.{side}" for side in "LR" for k in range(1, 6) for s in (1, 3)
-)
+# small toes, the BODY_25 points that lie off the skeleton's plane (ANNY has no nose, ear or heel joint);
+# "body25_hands", as a whole-body detector (OpenPose's hands, COCO-WholeBody) adds each finger's base and tip.
+BODY25_JOINTS = KEYPOINT_JOINTS + ("eye.L", "eye.R", "toe1-1.L", "toe1-1.R", "toe5-1.L", "toe5-1.R")
+FINGER_JOINTS = tuple(f"finger{k}-{s}.{side}" for side in "LR" for k in range(1, 6) for s in (1, 3))
+KEYPOINT_SETS = {"main": KEYPOINT_JOINTS, "body25": BODY25_JOINTS, "body25_hands": BODY25_JOINTS + FINGER_JOINTS}
 
 
 def simulated_keypoints(
@@ -139,10 +135,10 @@ def keypoint_yaw_bound_deg(body, camera: Camera, noise_px: float, joints=KEYPOIN
     `noise_px` Gaussian keypoint noise leaves, with the view's target and scale free (their directions projected
     out of d(pixels)/d(yaw)). A front view of a skeleton is nearly flat in depth, so its yaw moves the joints only
     by their depth offsets and the bound is wide (docs/alignment.md "Keypoints on loose clothing")."""
-    joints = body.joints[[joint_index(j) for j in joints]]
+    points = body.joints[[joint_index(j) for j in joints]]
 
     def pixels(cam: Camera) -> np.ndarray:
-        return cam.project(joints)[0].ravel()
+        return cam.project(points)[0].ravel()
 
     base, step = pixels(camera), 1e-3
     d_yaw = (pixels(replace(camera, yaw_deg=camera.yaw_deg + step)) - base) / step

@@ -68,7 +68,7 @@ def parse_args() -> argparse.Namespace:
     )
     ap.add_argument("--timing-steps", type=int, default=5, help="steps timed per fusion (0: skip the timing)")
     ap.add_argument("--tag", default="", help="runs go to OUT/runs/multiview/TAG{fusion}_seed{seed} (keeps others)")
-    return ap.parse_args()
+    return bench_train.check_data_arguments(ap, ap.parse_args())
 
 
 def prepare(args) -> dict[str, Path]:

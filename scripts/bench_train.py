@@ -86,14 +86,12 @@ def prepare_data(
     from datagen.subjects.prepare import SubjectOptions
     from datagen.synth.generate import SynthOptions, synthesize_dataset
 
+    start = n_train if test_from is None else test_from  # 0..n_train: check_data_arguments
     t0 = time.perf_counter()
     folders = synthesize_dataset(
         out / "subjects", n_train + n_test, seed=0, options=SynthOptions(texture_size=512, style=style)
     )
     t_synth = time.perf_counter() - t0
-    start = n_train if test_from is None else test_from
-    if not 0 <= start <= n_train:
-        raise SystemExit(f"--test-from must lie in 0..{n_train} (the held-out subjects must be among the synthesised)")
     splits = {"train": folders[:start] + folders[start + n_test:], "test": folders[start:start + n_test]}
     recipe = out / "recipe.toml"
     recipe.write_text(RECIPE.format(views=views, size=size, sets=sets) + extra_recipe)
@@ -247,6 +245,13 @@ def add_data_arguments(ap: argparse.ArgumentParser) -> None:
     )  # fmt: skip
 
 
+def check_data_arguments(ap: argparse.ArgumentParser, args: argparse.Namespace) -> argparse.Namespace:
+    """add_data_arguments' cross-checks, as one-line parser errors before anything is written."""
+    if args.test_from is not None and not 0 <= args.test_from <= args.train:
+        ap.error(f"--test-from must lie in 0..{args.train} (the held-out subjects must be among the synthesised)")
+    return args
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, default=None, help="default out/bench_train (out/bench_train_loose)")
@@ -275,7 +280,7 @@ def main(argv: list[str] | None = None) -> None:
         "--perturbed-copies", type=int, default=1,
         help="[perturb] copies baked per subject (with perturbed fits or a mixed-fit variant; set before the bake)",
     )  # fmt: skip
-    args = ap.parse_args(argv)
+    args = check_data_arguments(ap, ap.parse_args(argv))
     out = args.out or Path("out/bench_train" if args.style == "default" else "out/bench_train_loose")
 
     import torch

@@ -28,11 +28,12 @@ from tests.synth.test_generate import FILES
 LOOSE = dataclasses.replace(SMALL, style="loose")
 ROOT = Path(__file__).resolve().parents[2]
 LOOSE_GARMENTS = {"maxi_dress", "dress", "long_skirt", "wide_trousers", "long_coat"}
-# synth_0000 (seed 0, SMALL options) of the default style, as written before outfit styles existed, pinned by
-# what survives a change of CPU: its subject.toml and scan.mtl bytes (outfit, pose, phenotypes, colours) and the
-# other files' sizes and statistics. Their bytes are not pinned: numpy's SIMD kernels (AVX2 against AVX-512)
-# and BLAS threading move float results in the last bits, and garment faces can come out in another order
-# (measured: NPY_DISABLE_CPU_FEATURES=X86_V3 changed scan.obj's bytes and face order, not its statistics).
+# synth_0000 (seed 0, SMALL options) of the default style, pinned by what survives a change of CPU: the bytes of
+# subject.toml and scan.mtl (outfit, pose, phenotypes, colours) as recorded before outfit styles existed, and the
+# other files' counts and statistics (measured 2026-12-22 on an AVX2 machine). Their bytes are not pinned: numpy's
+# SIMD kernels (AVX2 against AVX-512) and BLAS threading move float results in the last bits, and garment faces
+# can come out in another order (NPY_DISABLE_CPU_FEATURES=X86_V3 changed scan.obj's bytes and face order, not its
+# statistics).
 DEFAULT_SUBJECT_0_BYTES = {
     "scan.mtl": "8d1da7ef39d52b0c67cf8bc1d5b511911a93c33cb1aac52eee0dc383eb6533d9",
     "subject.toml": "f661bc8018d5b391535e8b9633dbebdd96411fa54ade0c254248b5d813e89764",

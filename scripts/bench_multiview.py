@@ -232,4 +232,9 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from datagen.api import DatagenError
+
+    try:
+        main()
+    except DatagenError as e:  # a shard folder baked with another recipe, a bad subject: one line, no traceback
+        sys.exit(f"bench_multiview: {e}")

@@ -274,6 +274,11 @@ def main() -> None:
         help="the keypoint term's weight (SelfCalibSettings.keypoint_weight; default: the settings' own)",
     )  # fmt: skip
     parser.add_argument(
+        "--resolution", type=int, default=None, metavar="PX",
+        help="self-calibration masks and keypoints at this size (default 256; quick 128); above the last fit "
+        "level's size a final level at it is added (512: the paper's image size)",
+    )  # fmt: skip
+    parser.add_argument(
         "--selfcalib-only", action="store_true",
         help="default style: no alignment and only the clothed-mask self-calibration rows",
     )  # fmt: skip
@@ -282,6 +287,8 @@ def main() -> None:
         parser.error("--keypoint-noise must be >= 0 (pixels)")
     if args.keypoint_weight is not None and args.keypoint_weight < 0:
         parser.error("--keypoint-weight must be >= 0")
+    if args.resolution is not None and not 32 <= args.resolution <= 2048:
+        parser.error("--resolution must be 32-2048 pixels")
     count = args.subjects or (1 if args.quick else 4)
     pose = not args.no_pose
     settings = replace(quick_settings() if args.quick else AlignSettings(), pose=pose)
@@ -294,6 +301,9 @@ def main() -> None:
     )
     if args.keypoint_weight is not None:
         calib = replace(calib, keypoint_weight=args.keypoint_weight)
+    res = args.resolution or (128 if args.quick else 256)
+    if res > calib.levels[-1].resolution:  # finish at the masks' own size: 10 steps at a small step size
+        calib = replace(calib, levels=(*calib.levels, FitLevel(res, 4, 10, 0.1)))
     print(f"bench_align: {'quick' if args.quick else 'full'}, {count} subject(s), pose fit {'on' if pose else 'off'}, "
           f"style {args.style}, self-calibration settings {args.settings} (keypoint weight {calib.keypoint_weight:g}), "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start", flush=True)  # fmt: skip
@@ -301,7 +311,7 @@ def main() -> None:
         folders = synthesize_dataset(Path(tmp), count, args.seed, SynthOptions(texture_size=64, style=args.style))
         subjects = [to_canonical(load_subject(f)) for f in folders]
         if args.style == "loose":
-            main_loose(subjects, calib, 128 if args.quick else 256, args.seed, args.keypoint_noise,
+            main_loose(subjects, calib, res, args.seed, args.keypoint_noise,
                        KEYPOINT_SETS[args.keypoint_set])  # fmt: skip
             return
         print(
@@ -314,7 +324,6 @@ def main() -> None:
             "self-calibration (the exact body, default settings with the clothing layer; initial yaws up to 10 deg off)",
             flush=True,
         )
-        res = 128 if args.quick else 256
         body_only = replace(subjects[0], scan=ScanMesh(subjects[0].body.vertices, subjects[0].body.faces))
         naked = replace(calib, clothing=False)
         # Clothed masks on every subject; the two reference cases (body masks, no clothing layer) on the first.

@@ -48,6 +48,10 @@ VARIANTS = {
     # A softer prior (logits = f_o - d'/5 cm): far from the body f_o can overturn it with smaller logits.
     "full_soft_prior": {"model": {"occupancy_prior_m": 0.05}},
     "without_sesdf_soft_prior": {"model": {"use_sesdf": False, "occupancy_prior_m": 0.05}},
+    # n = the gradient of d (docs/sesdf.md "Normals of the SeSDF"): L_r is the eikonal term on d, so d is an SDF
+    # off the surface as well; with the prior from d' or from that d.
+    "full_gradient_normals": {"model": {"sdf_normals": "gradient"}},
+    "full_gradient_normals_evolved_prior": {"model": {"sdf_normals": "gradient", "occupancy_prior_from": "evolved"}},
     # Trained on the exact fit or a perturbed copy, uniformly (ICON's augmentation; scripts/bench_perturb.py).
     "full_mixed_fits": {"data": {"body_fit": "mixed"}},
 }

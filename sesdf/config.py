@@ -55,6 +55,12 @@ class ModelConfig:
     # Implicit heads.
     use_sesdf: bool = True  # false: the "without SeSDF" ablation (f_o uses the body's d', n' directly)
     sdf_residual: bool = True  # f_sd predicts d = d' + delta, n = n' + delta ("evolves" the body SDF)
+    # Where the SeSDF's normal n comes from: head (f_sd outputs it beside d, the form before this option) |
+    # gradient (n = the gradient of d by tetrahedral differences `gradient_step_m` apart, as Neuralangelo's
+    # numerical gradient): L_r is then the eikonal term on d itself and the normal loss shapes d, so d is an
+    # SDF off the surface; with the head form nothing but |d| on G_s constrains d (docs/sesdf.md).
+    sdf_normals: str = "head"
+    gradient_step_m: float = 0.005
     # Occupancy logits = f_o(...) - sdf / this (metres; 0 = off, f_o alone): f_o starts at zero, so an untrained
     # model already reconstructs the prior SDF's zero level and training refines it. Off by default so a
     # checkpoint written before the option keeps its meaning; the presets turn it on.
@@ -97,6 +103,10 @@ class ModelConfig:
             return "fusion_eps", "must be > 0"
         if self.occupancy_prior_m < 0:
             return "occupancy_prior_m", "must be >= 0 (0 = off)"
+        if self.sdf_normals not in ("head", "gradient"):
+            return "sdf_normals", f"must be head or gradient, got {self.sdf_normals!r}"
+        if self.gradient_step_m <= 0:
+            return "gradient_step_m", "must be > 0 (metres)"
         if self.occupancy_prior_from not in ("evolved", "body"):
             return "occupancy_prior_from", f"must be evolved or body, got {self.occupancy_prior_from!r}"
         return None

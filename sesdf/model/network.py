@@ -47,6 +47,16 @@ class Prediction:
         return torch.sigmoid(self.occupancy_logits)
 
 
+# Corners of a regular tetrahedron (sum 0, sum of e e^T = 4 I): four samples give a gradient (_sdf_and_gradient).
+TETRAHEDRON = ((1.0, -1.0, -1.0), (-1.0, -1.0, 1.0), (-1.0, 1.0, -1.0), (1.0, 1.0, 1.0))
+
+
+def per_view(f2d: torch.Tensor, *shared: torch.Tensor) -> torch.Tensor:
+    """Each view's features (B, V, N, C) beside the per-point features every view shares (B, N, C_k)."""
+    common = torch.cat(shared, dim=-1)[:, None].expand(-1, f2d.shape[1], -1, -1)
+    return torch.cat([f2d, common], dim=-1)
+
+
 def sample_image(features: torch.Tensor, ndc: torch.Tensor) -> torch.Tensor:
     """Bilinear features (B*V, N, C) at NDC points (B*V, N, 2); zero outside the image."""
     out = F.grid_sample(
@@ -78,7 +88,8 @@ class SeSDFNet(nn.Module):
                 c.unet_base, c.unet_levels, c.feature_3d, c.volume_padding,
             )  # fmt: skip
             body_dims = c.feature_3d + enc + 3
-            self.sdf_head = FusedMLP(c.feature_2d + body_dims, c.mlp_sdf, 4) if c.use_sesdf else None
+            sdf_out = 4 if c.sdf_normals == "head" else 1  # (d, n) or d alone, n its gradient
+            self.sdf_head = FusedMLP(c.feature_2d + body_dims, c.mlp_sdf, sdf_out) if c.use_sesdf else None
             if self.sdf_head is not None and c.sdf_residual:
                 # Start the evolution at the body's own SDF and normal: the residual's output layer begins at 0.
                 nn.init.zeros_(self.sdf_head.out.weight)
@@ -124,38 +135,62 @@ class SeSDFNet(nn.Module):
         """points (B, N, 3); calib (B, V, 4, 4) NDC calibrations; body_sdf (B, N); body_normals (B, N, 3);
         gaps (B, V, N) occlusion gaps (multi-view occlusion/visibility fusion only)."""
         c = self.config
-        b, n = points.shape[:2]
-        v = enc.views
-        ndc, depth = apply_calibration(calib, points)  # (B, V, N, 2), (B, V, N)
-        z = (depth - origin_depth(calib)[..., None])[..., None]  # metres from the body-centred origin's plane
-        f2d = sample_image(enc.features_2d[stack], ndc.reshape(b * v, n, 2)).reshape(b, v, n, -1)
-        weights = fusion_weights(c.fusion, v, gaps, body_normals, view_directions(calib), c.fusion_eps)
+        f2d, z = self._image_features(enc, points, calib, stack)
+        weights = fusion_weights(c.fusion, enc.views, gaps, body_normals, view_directions(calib), c.fusion_eps)
         if self.body_encoder is None:
             logits = self.occ_head(torch.cat([f2d, z], dim=-1), weights)[..., 0]
             return Prediction(logits, None, None)
         if body_sdf is None or body_normals is None:
             raise ValueError("this model uses body features: pass body_sdf and body_normals")
         f3d = sample_volume(enc.volume, to_cube(points, enc.cube_centre, enc.cube_half))
-
-        def per_view(*shared: torch.Tensor) -> torch.Tensor:
-            common = torch.cat(shared, dim=-1)[:, None].expand(-1, v, -1, -1)
-            return torch.cat([f2d, common], dim=-1)
-
         sdf, normals = body_sdf, body_normals
-        if self.sdf_head is not None:
-            enc_body = distance_encoding(body_sdf, c.encoding_levels, c.distance_encoding)
-            out = self.sdf_head(per_view(f3d, enc_body, body_normals), weights)
-            sdf, normals = out[..., 0], out[..., 1:]
-            if c.sdf_residual:
-                sdf, normals = sdf + body_sdf, normals + body_normals
+        if self.sdf_head is not None and c.sdf_normals == "gradient":
+            sdf, normals = self._sdf_and_gradient(enc, points, calib, body_sdf, body_normals, weights, stack)
+        elif self.sdf_head is not None:
+            sdf, normals = self._evolve(f2d, f3d, body_sdf, body_normals, weights)
         enc_d = distance_encoding(sdf, c.encoding_levels, c.distance_encoding)
-        occ_in = torch.cat([per_view(f3d, enc_d, normals), z], dim=-1)
+        occ_in = torch.cat([per_view(f2d, f3d, enc_d, normals), z], dim=-1)
         logits = self.occ_head(occ_in, weights)[..., 0]
         if c.occupancy_prior_m > 0:
             logits = logits - (sdf if c.occupancy_prior_from == "evolved" else body_sdf) / c.occupancy_prior_m
         if self.sdf_head is None:
             return Prediction(logits, None, None)
         return Prediction(logits, sdf, normals)
+
+    def _image_features(self, enc: Encoded, points, calib, stack: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Pixel-aligned features (B, V, N, C) at the points' projections and their depths Z (B, V, N, 1)."""
+        b, n = points.shape[:2]
+        ndc, depth = apply_calibration(calib, points)  # (B, V, N, 2), (B, V, N)
+        z = (depth - origin_depth(calib)[..., None])[..., None]  # metres from the body-centred origin's plane
+        f2d = sample_image(enc.features_2d[stack], ndc.reshape(b * enc.views, n, 2)).reshape(b, enc.views, n, -1)
+        return f2d, z
+
+    def _evolve(self, f2d, f3d, body_sdf, body_normals, weights) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """f_sd: the evolved (d, n) (head form) or d alone (gradient form: None for n)."""
+        c = self.config
+        enc_body = distance_encoding(body_sdf, c.encoding_levels, c.distance_encoding)
+        out = self.sdf_head(per_view(f2d, f3d, enc_body, body_normals), weights)
+        sdf = out[..., 0] + body_sdf if c.sdf_residual else out[..., 0]
+        if c.sdf_normals == "gradient":
+            return sdf, None
+        return sdf, (out[..., 1:] + body_normals if c.sdf_residual else out[..., 1:])
+
+    def _sdf_and_gradient(self, enc, points, calib, body_sdf, body_normals, weights, stack):
+        """d at the points and n = its gradient from d at the four corners of a tetrahedron around each point:
+        grad d ~ sum_k e_k d(x + h e_k) / 4h, exact for a linear field. The body's d' at a corner is its first-
+        order value d' + h e_k . n' (n' = grad d'), so an untrained residual model returns n = n' exactly."""
+        b, n = points.shape[:2]
+        h = self.config.gradient_step_m
+        corners = points.new_tensor(TETRAHEDRON)  # (4, 3)
+        offsets = torch.cat([corners.new_zeros(1, 3), h * corners])  # the point itself, then the corners
+        pts = (points[:, None] + offsets[None, :, None]).reshape(b, 5 * n, 3)
+        d_body = (body_sdf[:, None] + torch.einsum("bnd,kd->bkn", body_normals, offsets)).reshape(b, 5 * n)
+        n_body = body_normals.repeat(1, 5, 1)
+        f2d, _ = self._image_features(enc, pts, calib, stack)
+        f3d = sample_volume(enc.volume, to_cube(pts, enc.cube_centre, enc.cube_half))
+        d, _ = self._evolve(f2d, f3d, d_body, n_body, weights.repeat(1, 1, 5))
+        d = d.reshape(b, 5, n)
+        return d[:, 0], torch.einsum("bkn,kd->bnd", d[:, 1:], corners) / (4 * h)
 
     def supervised_stacks(self) -> list[int]:
         """Which hourglass stacks the loss reads: all (intermediate supervision) or the last."""

@@ -74,6 +74,7 @@ def test_fused_mlp_single_view_is_plain_mlp_and_fusion_mixes_views():
         {"distance_encoding": False},
         {"use_3d": False},
         {"intermediate_supervision": True},
+        {"sdf_normals": "gradient"},
     ],
 )
 def test_network_output_shapes_and_ablations(views, ablation):
@@ -113,6 +114,32 @@ def test_residual_sesdf_starts_at_body_sdf():
     b = sphere_batch(batch=1, n_s=8, n_o=8)
     pred = model.query(model.encode(b.images, b.body_vertices), b.points, b.calib, b.body_sdf, b.body_normals)
     assert torch.allclose(pred.sdf, b.body_sdf) and torch.allclose(pred.normals, b.body_normals)
+
+
+def test_gradient_normals_start_at_the_body_and_are_the_gradient_of_d():
+    # sdf_normals = gradient: n is d's tetrahedral difference. Untrained (residual output 0) it is exactly n';
+    # with a trained-looking head it matches autograd's gradient of d (d' moving with the point as d' + dx . n').
+    cfg = tiny_model_config(sdf_normals="gradient")
+    b = sphere_batch(batch=1, n_s=32, n_o=32)
+    model = SeSDFNet(cfg.model)
+    assert model.sdf_head.out.out_features == 1
+    pred = model.query(model.encode(b.images, b.body_vertices), b.points, b.calib, b.body_sdf, b.body_normals)
+    assert torch.allclose(pred.sdf, b.body_sdf, atol=1e-6)
+    assert torch.allclose(pred.normals, b.body_normals, atol=1e-4)
+
+    torch.manual_seed(0)
+    model = SeSDFNet(dataclasses.replace(cfg.model, gradient_step_m=1e-6)).double()
+    with torch.no_grad():
+        model.sdf_head.out.weight.normal_(0.0, 0.02)
+    enc = model.encode(b.images.double(), b.body_vertices.double())
+    points = b.points.double().requires_grad_(True)
+    normals = b.body_normals.double()
+    moving_body_sdf = b.body_sdf.double() + ((points - points.detach()) * normals).sum(-1)
+    pred = model.query(enc, points, b.calib.double(), moving_body_sdf, normals)
+    (grad,) = torch.autograd.grad(pred.sdf.sum(), points)
+    assert (grad - b.body_normals.double()).norm(dim=-1).median() > 0.05  # the head does change the gradient
+    close = (pred.normals - grad).norm(dim=-1) < 1e-3 * grad.norm(dim=-1).clamp_min(1.0)
+    assert close.float().mean() > 0.9  # all but points whose stencil straddles a ReLU kink or a feature cell edge
 
 
 @pytest.mark.parametrize("ablation", [{}, {"use_sesdf": False}, {"distance_encoding": False}])

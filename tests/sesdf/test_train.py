@@ -103,3 +103,17 @@ def test_multi_view_training_and_fused_evaluation(tiny_shards, tmp_path):
     rcfg = config_with(reconstruct={"resolution": 12}).reconstruct
     report = evaluate(run, tiny_shards, None, ecfg, rcfg, subjects=["synth_0001"])
     assert report.rows[0].yaws == [0.0, 90.0, 180.0] and report.settings["mode"] == "fused"
+
+
+def test_gradient_normals_train_and_come_back_from_the_checkpoint(tiny_shards, tmp_path):
+    # sdf_normals = gradient: the eikonal and normal losses act on d's own gradient; the run learns, and the
+    # checkpoint rebuilds the same one-output f_sd (the option is saved with the model's arguments).
+    from sesdf.reconstruct import load_model
+
+    cfg = config_with(model={"sdf_normals": "gradient"}, train={"log_every": 1, "checkpoint_every": 1000})
+    seen = []
+    run = tmp_path / "run"
+    train(tiny_shards, run, cfg, steps=60, progress=False, on_step=lambda s, v: seen.append(v["total"]))
+    assert all(np.isfinite(seen)) and np.mean(seen[-10:]) < 0.8 * np.mean(seen[:10]), (seen[:10], seen[-10:])  # measured 0.72
+    model, saved = load_model(run, device="cpu")
+    assert saved.model.sdf_normals == "gradient" and model.sdf_head.out.out_features == 1

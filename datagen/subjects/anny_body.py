@@ -13,6 +13,7 @@ import os
 from dataclasses import dataclass
 
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
 from datagen.core.errors import InputError
 
@@ -54,6 +55,18 @@ def anny_model():
 
 
 @functools.lru_cache(maxsize=1)
+def _blas_controller() -> ThreadpoolController:
+    return ThreadpoolController()
+
+
+def one_blas_thread():
+    """A context in which BLAS runs on one thread. ANNY's blend and skinning products round differently in
+    OpenBLAS's threaded and single-threaded kernels (a vertex one ulp apart), so without it a body's bytes
+    depended on the machine's core count or OPENBLAS_NUM_THREADS; one thread was also the faster here."""
+    return _blas_controller().limit(limits=1, user_api="blas")
+
+
+@functools.lru_cache(maxsize=1)
 def anny_triangles() -> np.ndarray:
     quads = np.asarray(anny_model().faces, dtype=np.int64)
     # Split each quad along its 0-2 diagonal, keeping the winding.
@@ -84,8 +97,9 @@ def anny_body(params: dict[str, np.ndarray], where: str = "ANNY parameters") -> 
     """Pose and shape ANNY; the result is y up, metres, facing +z."""
     p = check_params(params, where)
     model = anny_model()
-    verts = np.asarray(model.forward_vertices(**p), dtype=np.float64)
-    joints = np.asarray(model.forward_skeleton(**p), dtype=np.float64)[:, :3, 3]
+    with one_blas_thread():
+        verts = np.asarray(model.forward_vertices(**p), dtype=np.float64)
+        joints = np.asarray(model.forward_skeleton(**p), dtype=np.float64)[:, :3, 3]
     return AnnyMesh(
         vertices=verts @ ANNY_TO_YUP.T,
         faces=anny_triangles(),
@@ -114,7 +128,8 @@ def pose_slot(name: str) -> tuple[str, int]:
 def anny_joint_transforms(params: dict[str, np.ndarray], where: str = "ANNY parameters") -> np.ndarray:
     """The (163, 4, 4) posed joint frames, y up: rotation columns are each joint's local axes in our frame."""
     p = check_params(params, where)
-    frames = np.asarray(anny_model().forward_skeleton(**p), dtype=np.float64)
+    with one_blas_thread():
+        frames = np.asarray(anny_model().forward_skeleton(**p), dtype=np.float64)
     out = np.zeros_like(frames)
     out[:, :3, :3] = ANNY_TO_YUP @ frames[:, :3, :3]
     out[:, :3, 3] = frames[:, :3, 3] @ ANNY_TO_YUP.T
@@ -126,13 +141,12 @@ def anny_body_and_rest(params: dict[str, np.ndarray], where: str = "ANNY paramet
     """The posed body and the same body in the rest pose, sharing one (costly) phenotype blend."""
     p = check_params(params, where)
     model = anny_model()
-    identity = model.prepare_identity(p["shape"])
     rest = default_params()
     out = []
-    for q in (p, {**rest, "shape": p["shape"]}):
-        pose = {k: v for k, v in q.items() if k != "shape"}
-        verts = np.asarray(model.forward_vertices(identity=identity, **pose), dtype=np.float64)
-        joints = np.asarray(model.forward_skeleton(identity=identity, **pose), dtype=np.float64)[:, :3, 3]
+    with one_blas_thread():
+        identity = model.prepare_identity(p["shape"])
+        posed = [evaluate_anny(model, identity, q) for q in (p, {**rest, "shape": p["shape"]})]
+    for verts, joints in posed:
         out.append(
             AnnyMesh(
                 vertices=verts @ ANNY_TO_YUP.T,
@@ -143,3 +157,10 @@ def anny_body_and_rest(params: dict[str, np.ndarray], where: str = "ANNY paramet
             )
         )
     return out[0], out[1]
+
+
+def evaluate_anny(model, identity, params: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """ANNY's vertices and joint positions (its own z-up frame) for a prepared identity and a pose."""
+    pose = {k: v for k, v in params.items() if k != "shape"}
+    verts = np.asarray(model.forward_vertices(identity=identity, **pose), dtype=np.float64)
+    return verts, np.asarray(model.forward_skeleton(identity=identity, **pose), dtype=np.float64)[:, :3, 3]

@@ -94,6 +94,28 @@ def test_same_seed_gives_identical_bytes(clean_dataset, tmp_path):
         ).read_bytes(), name
 
 
+def test_a_body_has_the_same_bytes_whatever_the_blas_thread_count(tmp_path):
+    # OpenBLAS's threaded and single-threaded kernels round ANNY's products differently (a synthetic body.ply
+    # differed by one ulp in one vertex); anny_body evaluates on one thread so the core count does not show.
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import hashlib, sys, numpy as np\n"
+        "from datagen.synth.bodies import random_body\n"
+        "b = random_body(np.random.default_rng([0, 0]))\n"
+        "sys.stdout.write(hashlib.sha256(b.vertices.tobytes() + b.rest_vertices.tobytes()).hexdigest())\n"
+    )
+    digests = []
+    for threads in ("1", "2"):
+        env = {**os.environ, "OPENBLAS_NUM_THREADS": threads, "OMP_NUM_THREADS": threads}
+        run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+        assert run.returncode == 0, run.stderr
+        digests.append(run.stdout)
+    assert digests[0] == digests[1]
+
+
 def test_different_seeds_and_indices_give_different_subjects(clean_dataset, tmp_path):
     synthesize_dataset(tmp_path, 1, 1, SMALL)
     with (

@@ -62,7 +62,8 @@ def _blas_controller() -> ThreadpoolController:
 def one_blas_thread():
     """A context in which BLAS runs on one thread. ANNY's blend and skinning products round differently in
     OpenBLAS's threaded and single-threaded kernels (a vertex one ulp apart), so without it a body's bytes
-    depended on the machine's core count or OPENBLAS_NUM_THREADS; one thread was also the faster here."""
+    depended on the machine's core count or OPENBLAS_NUM_THREADS. No slower: 0.07 s a body against 0.11 s on
+    two threads (measured beside a training run)."""
     return _blas_controller().limit(limits=1, user_api="blas")
 
 

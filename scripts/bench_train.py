@@ -370,6 +370,10 @@ def report_lines(
         lines += ordering_lines(
             stats, ["full", "without_sesdf", "2d_only"], ("icon_chamfer_cm", "icon_p2s_cm")
         )
+        for v in variants:  # every other form of the full model against the ablation too
+            if v.startswith("full_") and "without_sesdf" in variants:
+                lines += ordering_lines({v: stats[v], "without_sesdf": stats["without_sesdf"]}, [v, "without_sesdf"],
+                                        ("icon_chamfer_cm", "icon_p2s_cm"))  # fmt: skip
         for v in variants:  # does each variant beat its own input?
             lines += ordering_lines({v: stats[v], "body fit only": stats["body fit only"]}, [v, "body fit only"],
                                     ("icon_chamfer_cm", "icon_p2s_cm", "icon_normal_error"))  # fmt: skip

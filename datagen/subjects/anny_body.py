@@ -97,17 +97,9 @@ def check_params(params: dict[str, np.ndarray], where: str = "ANNY parameters") 
 def anny_body(params: dict[str, np.ndarray], where: str = "ANNY parameters") -> AnnyMesh:
     """Pose and shape ANNY; the result is y up, metres, facing +z."""
     p = check_params(params, where)
-    model = anny_model()
     with one_blas_thread():
-        verts = np.asarray(model.forward_vertices(**p), dtype=np.float64)
-        joints = np.asarray(model.forward_skeleton(**p), dtype=np.float64)[:, :3, 3]
-    return AnnyMesh(
-        vertices=verts @ ANNY_TO_YUP.T,
-        faces=anny_triangles(),
-        joints=joints @ ANNY_TO_YUP.T,
-        joint_names=tuple(model.joint_names),
-        pelvis_index=0,
-    )
+        posed = evaluate_anny(anny_model(), p)
+    return yup_mesh(*posed)
 
 
 def joint_index(name: str) -> int:
@@ -142,26 +134,30 @@ def anny_body_and_rest(params: dict[str, np.ndarray], where: str = "ANNY paramet
     """The posed body and the same body in the rest pose, sharing one (costly) phenotype blend."""
     p = check_params(params, where)
     model = anny_model()
-    rest = default_params()
-    out = []
     with one_blas_thread():
         identity = model.prepare_identity(p["shape"])
-        posed = [evaluate_anny(model, identity, q) for q in (p, {**rest, "shape": p["shape"]})]
-    for verts, joints in posed:
-        out.append(
-            AnnyMesh(
-                vertices=verts @ ANNY_TO_YUP.T,
-                faces=anny_triangles(),
-                joints=joints @ ANNY_TO_YUP.T,
-                joint_names=tuple(model.joint_names),
-                pelvis_index=0,
-            )
-        )
-    return out[0], out[1]
+        posed = evaluate_anny(model, p, identity)
+        rest = evaluate_anny(model, {**default_params(), "shape": p["shape"]}, identity)
+    return yup_mesh(*posed), yup_mesh(*rest)
 
 
-def evaluate_anny(model, identity, params: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """ANNY's vertices and joint positions (its own z-up frame) for a prepared identity and a pose."""
+def evaluate_anny(model, params: dict[str, np.ndarray], identity=None) -> tuple[np.ndarray, np.ndarray]:
+    """ANNY's vertices and joint positions (its own z-up frame); with a prepared `identity` (the phenotype blend,
+    shared by several poses) `params`' shape is not blended again."""
+    if identity is None:
+        verts = np.asarray(model.forward_vertices(**params), dtype=np.float64)
+        return verts, np.asarray(model.forward_skeleton(**params), dtype=np.float64)[:, :3, 3]
     pose = {k: v for k, v in params.items() if k != "shape"}
     verts = np.asarray(model.forward_vertices(identity=identity, **pose), dtype=np.float64)
     return verts, np.asarray(model.forward_skeleton(identity=identity, **pose), dtype=np.float64)[:, :3, 3]
+
+
+def yup_mesh(vertices: np.ndarray, joints: np.ndarray) -> AnnyMesh:
+    """ANNY's z-up vertices and joints as our y-up, triangulated mesh."""
+    return AnnyMesh(
+        vertices=vertices @ ANNY_TO_YUP.T,
+        faces=anny_triangles(),
+        joints=joints @ ANNY_TO_YUP.T,
+        joint_names=tuple(anny_model().joint_names),
+        pelvis_index=0,
+    )

@@ -145,7 +145,7 @@ class SeSDFNet(nn.Module):
         f3d = sample_volume(enc.volume, to_cube(points, enc.cube_centre, enc.cube_half))
         sdf, normals = body_sdf, body_normals
         if self.sdf_head is not None and c.sdf_normals == "gradient":
-            sdf, normals = self._sdf_and_gradient(enc, points, calib, body_sdf, body_normals, weights, stack)
+            sdf, normals = self._sdf_and_gradient(enc, points, calib, body_sdf, body_normals, weights, stack, f2d, f3d)
         elif self.sdf_head is not None:
             sdf, normals = self._evolve(f2d, f3d, body_sdf, body_normals, weights)
         enc_d = distance_encoding(sdf, c.encoding_levels, c.distance_encoding)
@@ -175,19 +175,21 @@ class SeSDFNet(nn.Module):
             return sdf, None
         return sdf, (out[..., 1:] + body_normals if c.sdf_residual else out[..., 1:])
 
-    def _sdf_and_gradient(self, enc, points, calib, body_sdf, body_normals, weights, stack):
+    def _sdf_and_gradient(self, enc, points, calib, body_sdf, body_normals, weights, stack, f2d, f3d):
         """d at the points and n = its gradient from d at the four corners of a tetrahedron around each point:
         grad d ~ sum_k e_k d(x + h e_k) / 4h, exact for a linear field. The body's d' at a corner is its first-
-        order value d' + h e_k . n' (n' = grad d'), so an untrained residual model returns n = n' exactly."""
+        order value d' + h e_k . n' (n' = grad d'), so an untrained residual model returns n = n' exactly.
+        f2d, f3d: the features already sampled at the points; only the corners' are sampled here."""
         b, n = points.shape[:2]
         h = self.config.gradient_step_m
         corners = points.new_tensor(TETRAHEDRON)  # (4, 3)
         offsets = torch.cat([corners.new_zeros(1, 3), h * corners])  # the point itself, then the corners
-        pts = (points[:, None] + offsets[None, :, None]).reshape(b, 5 * n, 3)
+        at_corners = (points[:, None] + h * corners[None, :, None]).reshape(b, 4 * n, 3)
+        corner_f2d, _ = self._image_features(enc, at_corners, calib, stack)
+        f2d = torch.cat([f2d, corner_f2d], dim=2)  # (B, V, 5N, C): the points, then their corners
+        f3d = torch.cat([f3d, sample_volume(enc.volume, to_cube(at_corners, enc.cube_centre, enc.cube_half))], dim=1)
         d_body = (body_sdf[:, None] + torch.einsum("bnd,kd->bkn", body_normals, offsets)).reshape(b, 5 * n)
         n_body = body_normals.repeat(1, 5, 1)
-        f2d, _ = self._image_features(enc, pts, calib, stack)
-        f3d = sample_volume(enc.volume, to_cube(pts, enc.cube_centre, enc.cube_half))
         d, _ = self._evolve(f2d, f3d, d_body, n_body, weights.repeat(1, 1, 5))
         d = d.reshape(b, 5, n)
         return d[:, 0], torch.einsum("bkn,kd->bnd", d[:, 1:], corners) / (4 * h)

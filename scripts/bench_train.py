@@ -52,6 +52,12 @@ VARIANTS = {
     # off the surface as well; with the prior from d' or from that d.
     "full_gradient_normals": {"model": {"sdf_normals": "gradient"}},
     "full_gradient_normals_evolved_prior": {"model": {"sdf_normals": "gradient", "occupancy_prior_from": "evolved"}},
+    # The direct form (f_sd predicts d itself, not a change of d'), n from its gradient: the residual form tested.
+    "full_direct_gradient_normals": {"model": {"sdf_residual": False, "sdf_normals": "gradient"}},
+    # The eikonal weight 10x (lambda_r 1): L_r stayed at 0.22-0.28 with the default 0.1 (loss weights tested).
+    "full_gradient_normals_evolved_prior_eikonal": {
+        "model": {"sdf_normals": "gradient", "occupancy_prior_from": "evolved"}, "loss": {"lambda_r": 1.0},
+    },
     # Trained on the exact fit or a perturbed copy, uniformly (ICON's augmentation; scripts/bench_perturb.py).
     "full_mixed_fits": {"data": {"body_fit": "mixed"}},
 }

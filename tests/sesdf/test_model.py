@@ -75,6 +75,8 @@ def test_fused_mlp_single_view_is_plain_mlp_and_fusion_mixes_views():
         {"use_3d": False},
         {"intermediate_supervision": True},
         {"sdf_normals": "gradient"},
+        {"sdf_residual": False},
+        {"sdf_residual": False, "sdf_normals": "gradient"},
     ],
 )
 def test_network_output_shapes_and_ablations(views, ablation):
@@ -116,16 +118,21 @@ def test_residual_sesdf_starts_at_body_sdf():
     assert torch.allclose(pred.sdf, b.body_sdf) and torch.allclose(pred.normals, b.body_normals)
 
 
-def test_gradient_normals_start_at_the_body_and_are_the_gradient_of_d():
+@pytest.mark.parametrize("residual", [True, False])
+def test_gradient_normals_start_at_the_body_and_are_the_gradient_of_d(residual):
     # sdf_normals = gradient: n is d's tetrahedral difference. Untrained (residual output 0) it is exactly n';
-    # with a trained-looking head it matches autograd's gradient of d (d' moving with the point as d' + dx . n').
-    cfg = tiny_model_config(sdf_normals="gradient")
+    # with a trained-looking head it matches autograd's gradient of d (d' moving with the point as d' + dx . n'),
+    # in the residual and in the direct form.
+    cfg = tiny_model_config(sdf_normals="gradient", sdf_residual=residual)
     b = sphere_batch(batch=1, n_s=32, n_o=32)
     model = SeSDFNet(cfg.model)
     assert model.sdf_head.out.out_features == 1
     pred = model.query(model.encode(b.images, b.body_vertices), b.points, b.calib, b.body_sdf, b.body_normals)
-    assert torch.allclose(pred.sdf, b.body_sdf, atol=1e-6)
-    assert torch.allclose(pred.normals, b.body_normals, atol=1e-4)
+    if residual:
+        assert torch.allclose(pred.sdf, b.body_sdf, atol=1e-6)
+        assert torch.allclose(pred.normals, b.body_normals, atol=1e-4)
+    else:  # the direct form starts wherever its random output layer puts d, not at the body
+        assert not torch.allclose(pred.sdf, b.body_sdf, atol=1e-3)
 
     torch.manual_seed(0)
     model = SeSDFNet(dataclasses.replace(cfg.model, gradient_step_m=1e-6)).double()

@@ -92,36 +92,42 @@ def prepare_data(
     The held-out subjects are synth indices test_from .. test_from + n_test - 1 (default: right after the training
     ones); the training split is the other n_train of the first n_train + n_test, so a larger training split can
     keep the held-out subjects of a smaller one."""
-    from datagen.run.bake import bake
-    from datagen.subjects.prepare import SubjectOptions
-    from datagen.synth.generate import SynthOptions, synthesize_dataset
-
     start = n_train if test_from is None else test_from  # 0..n_train: check_data_arguments
     t0 = time.perf_counter()
-    folders = synthesize_dataset(
-        out / "subjects", n_train + n_test, seed=0, options=SynthOptions(texture_size=512, style=style)
-    )
+    folders = synthesize(out, n_train + n_test, style)
     t_synth = time.perf_counter() - t0
     splits = {"train": folders[:start] + folders[start + n_test:], "test": folders[start:start + n_test]}
-    recipe = out / "recipe.toml"
-    recipe.write_text(RECIPE.format(views=views, size=size, sets=sets) + extra_recipe)
-    shards, t_bake = {}, 0.0
-    for name, members in splits.items():
-        split_dir = out / f"{name}_subjects"
-        split_dir.mkdir(parents=True, exist_ok=True)
-        # The split folders link to the synthesised subjects, which lie outside them: allowed explicitly.
-        linked = SubjectOptions(allow_outside_inputs=True)
-        for f in members:
-            link = split_dir / f.name
-            if not link.exists():
-                link.symlink_to(f.resolve(), target_is_directory=True)
-        t0 = time.perf_counter()
-        result = bake(split_dir, recipe, out / f"{name}_shards", workers=workers, subject_options=linked)
-        t_bake += time.perf_counter() - t0
-        if result.failures:
-            raise SystemExit(f"bake failures: {result.failures}")
-        shards[name] = out / f"{name}_shards"
-    return shards, {"synth_s": t_synth, "bake_s": t_bake}
+    (out / "recipe.toml").write_text(RECIPE.format(views=views, size=size, sets=sets) + extra_recipe)
+    t0 = time.perf_counter()
+    shards = {name: bake_split(out, name, members, workers) for name, members in splits.items()}
+    return shards, {"synth_s": t_synth, "bake_s": time.perf_counter() - t0}
+
+
+def synthesize(out: Path, count: int, style: str) -> list[Path]:
+    """Synthetic subjects 0..count-1 in OUT/subjects (the ones already there reused): the benchmarks' settings."""
+    from datagen.synth.generate import SynthOptions, synthesize_dataset
+
+    return synthesize_dataset(out / "subjects", count, seed=0, options=SynthOptions(texture_size=512, style=style))
+
+
+def bake_split(out: Path, name: str, members: list[Path], workers: int) -> Path:
+    """Link `members` into OUT/{name}_subjects and bake them with OUT/recipe.toml into OUT/{name}_shards (resumed
+    when done); a failed subject stops the benchmark."""
+    from datagen.run.bake import bake
+    from datagen.subjects.prepare import SubjectOptions
+
+    split_dir = out / f"{name}_subjects"
+    split_dir.mkdir(parents=True, exist_ok=True)
+    for f in members:
+        link = split_dir / f.name
+        if not link.exists():
+            link.symlink_to(f.resolve(), target_is_directory=True)
+    # The split folder links to the synthesised subjects, which lie outside it: allowed explicitly.
+    linked = SubjectOptions(allow_outside_inputs=True)
+    result = bake(split_dir, out / "recipe.toml", out / f"{name}_shards", workers=workers, subject_options=linked)
+    if result.failures:
+        raise SystemExit(f"bake failures: {result.failures}")
+    return out / f"{name}_shards"
 
 
 def loader_rate(shards: Path, cfg, epochs: int = 3) -> tuple[float, float]:
@@ -219,13 +225,14 @@ def train_run(shards: Path, run: Path, name: str, seed: int, args) -> dict:
     return json.loads((run / "done.json").read_text())
 
 
-def eval_run(run: Path, test: Path, fit: str, args, yaws: tuple[float, ...]) -> dict:
-    """One run's evaluation means (model, body-only row, floor), reused from its means.json when present."""
+def eval_run(run: Path, test: Path, fit: str, args, yaws: tuple[float, ...], split: str = "") -> dict:
+    """One run's evaluation means (model, body-only row, floor) on the `test` shards, reused from its means.json
+    when present; `split` names a held-out set other than the benchmark's own in the evaluation folder."""
     from sesdf.evaluate import eval_settings, evaluate
 
     ecfg, rcfg = eval_settings(run, resolution=args.eval_resolution, samples=args.eval_samples, yaws_deg=yaws,
                                body_fit=fit, normal_image_size=args.normal_image_size)  # fmt: skip
-    out = run / f"eval_{fit}_r{rcfg.resolution}_yaws{'-'.join(f'{y:g}' for y in yaws)}"
+    out = run / f"eval_{split}{fit}_r{rcfg.resolution}_yaws{'-'.join(f'{y:g}' for y in yaws)}"
     cached = out / "means.json"
     if cached.is_file():
         return json.loads(cached.read_text())

@@ -15,69 +15,33 @@ learning table over the seeds with the body-only row. Evaluations are kept in ea
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import tomllib
 from pathlib import Path
-
-import numpy as np
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # learning_table
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 HOLLOW = ("dress", "skirt")  # outfit words of the tube garments
+# The bench_train evaluation the loose-split tables use: exact fits, single views from yaws 0 / 180, grid 128.
+EVAL = argparse.Namespace(eval_resolution=128, eval_samples=5000, normal_image_size=256)
+YAWS = (0.0, 180.0)
 
 
 def solid_shards(out: Path, first: int, count: int) -> tuple[Path, list[str]]:
-    """Synthesise (or reuse) the subjects, link the solid-garment ones into a folder and bake it (resumable)."""
-    from datagen.run.bake import bake
-    from datagen.subjects.prepare import SubjectOptions
-    from datagen.synth.generate import SynthOptions, synthesize_dataset
+    """Synthesise (or reuse) the subjects and bake the solid-garment ones into OUT/solid_test_shards (resumable)."""
+    from bench_train import bake_split, synthesize
 
-    folders = synthesize_dataset(
-        out / "subjects", first + count, seed=0, options=SynthOptions(texture_size=512, style="loose")
-    )[first:]
+    folders = synthesize(out, first + count, "loose")[first:]
     solid = [f for f in folders if not any(w in tomllib.loads((f / "subject.toml").read_text())["extra"]["outfit"]
                                            for w in HOLLOW)]  # fmt: skip
-    split = out / "solid_test_subjects"
-    split.mkdir(parents=True, exist_ok=True)
-    for f in solid:
-        if not (split / f.name).exists():
-            (split / f.name).symlink_to(f.resolve(), target_is_directory=True)
-    shards = out / "solid_test_shards"
-    result = bake(
-        split,
-        out / "recipe.toml",
-        shards,
-        workers=2,
-        subject_options=SubjectOptions(allow_outside_inputs=True),
-    )
-    if result.failures:
-        raise SystemExit(f"bake failures: {result.failures}")
-    return shards, [f.name for f in solid]
-
-
-def run_means(run: Path, shards: Path) -> dict:
-    """One run's means on the solid subjects (model, body-only row, floor), cached in the run folder."""
-    from sesdf.evaluate import eval_settings, evaluate
-
-    out = run / "eval_solid_exact_r128_yaws0-180"
-    if not (out / "means.json").is_file():
-        ecfg, rcfg = eval_settings(run, resolution=128, yaws_deg=(0.0, 180.0), body_fit="exact",
-                                   normal_image_size=256)  # fmt: skip
-        report = evaluate(run, shards, out, ecfg, rcfg)
-        means = {
-            "model": report.mean(),
-            "body": report.body_mean(),
-            "floor_mm": float(np.mean(report.floor_mm)),
-        }
-        (out / "means.json").write_text(json.dumps(means, indent=1))
-    return json.loads((out / "means.json").read_text())
+    return bake_split(out, "solid_test", solid, workers=2), [f.name for f in solid]
 
 
 def main() -> None:
+    from bench_train import eval_run
     from learning_table import body_stats, markdown_table, ordering_lines, seed_stats
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -90,6 +54,10 @@ def main() -> None:
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--tag", default="")
     args = ap.parse_args()
+    if args.first < 0 or args.count < 1:
+        ap.error("--first must be >= 0 and --count >= 1")
+    if not (args.out / "recipe.toml").is_file():
+        ap.error(f"{args.out}: no recipe.toml (run scripts/bench_train.py --out {args.out} first)")
     shards, ids = solid_shards(args.out, args.first, args.count)
     print(
         f"{len(ids)} solid-garment subjects of synth {args.first}..{args.first + args.count - 1}: {', '.join(ids)}"
@@ -97,7 +65,8 @@ def main() -> None:
     stats, body, floor = {}, None, None
     variants = args.variants.split(",")
     for v in variants:
-        means = [run_means(args.out / "runs" / f"{args.tag}{v}_s{s}", shards) for s in args.seeds.split(",")]
+        runs = [args.out / "runs" / f"{args.tag}{v}_s{s}" for s in args.seeds.split(",")]
+        means = [eval_run(run, shards, "exact", EVAL, YAWS, split="solid_") for run in runs]
         stats[v] = seed_stats([m["model"] for m in means])
         body, floor = means[0]["body"], means[0]["floor_mm"]
     n = len(args.seeds.split(","))
@@ -111,4 +80,9 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from datagen.api import DatagenError
+
+    try:
+        main()
+    except DatagenError as e:  # a run folder without checkpoints, a bad subject: one line, no traceback
+        sys.exit(f"eval_solid_heldout: {e}")

@@ -173,6 +173,14 @@ def faces_inside(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     on a closed surface has winding number 1/2); it is inside where the fast winding number exceeds 1/2.
     """
     normals = mesh_ops.face_normals(vertices, faces)
-    probes = vertices[faces].mean(axis=1) + 0.001 * normals
+    return _winding(vertices, faces, vertices[faces].mean(axis=1) + 0.001 * normals) > 0.5
+
+
+def faces_covered(vertices: np.ndarray, faces: np.ndarray, cover: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Which faces lie inside another closed surface `cover` (vertices, faces): the legs inside a skirt."""
+    return _winding(*cover, vertices[faces].mean(axis=1)) > 0.5
+
+
+def _winding(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
     v, f = np.ascontiguousarray(vertices, dtype=np.float64), np.ascontiguousarray(faces, dtype=np.int64)
-    return igl.fast_winding_number(v, f, np.ascontiguousarray(probes)) > 0.5
+    return igl.fast_winding_number(v, f, np.ascontiguousarray(points, dtype=np.float64))

@@ -94,7 +94,7 @@ class Bottom:
 
 @dataclass(frozen=True)
 class Skirt:
-    """A flared tube from the waist (a skirt, or the skirt of a dress); built in tubes.py."""
+    """A flared solid from the waist to the hem (a skirt, or the skirt of a dress); built in tubes.py."""
 
     style: str
     region: str  # "skirt" | "dress"
@@ -103,7 +103,7 @@ class Skirt:
     flare: float  # extra radius at the hem per metre of length
     folds: int  # number of drape folds around
     fold_depth: float  # metres at the hem
-    thickness: float
+    thickness: float  # of the cloth: how far the waistband stands off the body
 
 
 @dataclass(frozen=True)

@@ -25,13 +25,14 @@ from datagen.synth.defects import (
     ScanGeometry,
     apply_defects,
     check_defects,
+    faces_covered,
     faces_inside,
 )
 from datagen.synth.file_traits import FileFrame, file_frame
 from datagen.synth.poses import limbs_pressed
 from datagen.synth.surface import Surface, body_surface
 
-GENERATOR = "datagen.synth v1"
+GENERATOR = "datagen.synth v2"  # v2: solid skirts, the legs under them cut away (docs/synth.md)
 STAGES = ("body", "garments", "textures", "defects", "self_intersecting")  # append only: indices seed the rngs
 
 
@@ -255,8 +256,12 @@ def _assemble(
         first = len(scan.charts)
         n_local = int(piece.face_chart.max()) + 1
         region = garments.REGION[piece.region]
+        keep = np.ones(len(piece.faces), dtype=bool)
+        if name == "skirt":  # a scanner sees neither the legs inside a skirt nor its waist cap inside the torso
+            keep = ~faces_covered(piece.vertices, piece.faces, (scan.vertices, scan.faces))
+            scan = scan.without_faces(faces_covered(scan.vertices, scan.faces, (piece.vertices, piece.faces)))
         scan = replace(scan, charts=scan.charts + tuple((region, f"{name}_{k}") for k in range(n_local)))
-        scan = scan.with_faces(piece.vertices, piece.faces, piece.corner_uv, piece.face_chart + first)
+        scan = scan.with_faces(piece.vertices, piece.faces[keep], piece.corner_uv[keep], piece.face_chart[keep] + first)
     return scan, cylinders[charts.index((garments.REGION["skin"], "head"))]
 
 

@@ -1,5 +1,6 @@
-"""Garment and hair surfaces that leave the body: skirts (a flared double-walled tube around the legs) and
-long hair, ponytails and buns (closed tubes hanging from the back of the head).
+"""Garment and hair surfaces that leave the body: skirts (a flared solid around the legs, closed at the waist
+and the hem as a fused scan closes them) and long hair, ponytails and buns (closed tubes hanging from the back
+of the head).
 
 Each is a closed (watertight) surface of its own that overlaps the body where it attaches, as the pieces of a
 fused scan do. UVs are per face corner in metres (around, along), so a seam never splits the geometry.
@@ -96,7 +97,7 @@ def skirt_piece(
             support[i] = support[i - 1] if i else 0.1
     padded = np.concatenate([support[:1], support, support[-1:]])  # each ring also covers its neighbours
     support = np.maximum(support, np.maximum(padded[:-2], padded[2:]))
-    radius = support + 0.006
+    radius = support + 0.003 + skirt.thickness  # the waistband stands its cloth's thickness off the body
     radius = np.maximum.accumulate(radius, axis=0)  # cloth hangs down and out from the widest point above
     depth = (y_top - levels)[:, None]
     t = depth / max(y_top - y_hem, 1e-6)
@@ -117,24 +118,42 @@ def skirt_piece(
     def rings_at(r: np.ndarray) -> np.ndarray:
         return np.stack([center[0] + r * dirs[None, :, 0], ys, center[1] + r * dirs[None, :, 1]], axis=-1)
 
-    outer = rings_at(radius)
-    inner = rings_at(radius - skirt.thickness)
-    rings = np.concatenate([outer, inner[::-1]], axis=0)
-    vertices, faces, grid = loft(rings, wrap_rings=True)
+    # A solid skirt, as a fused scan shows one: the outer wall closed by a cap at the waist (inside the torso,
+    # cut away with the legs it covers by the assembly) and one at the hem, concentric rings towards the axis.
+    wall = rings_at(radius)
     n = len(levels)
+    m = max(3, int(float(radius[-1].mean()) / 0.012))  # cap rings about an edge length apart
+    shrink = np.arange(1, m) / m
+    axis_top = np.array([center[0], ys[0].mean(), center[1]])
+    axis_hem = np.array([center[0], ys[-1].mean(), center[1]])
+    top = axis_top + shrink[:, None, None] * (wall[0] - axis_top)
+    hem = axis_hem + shrink[::-1, None, None] * (wall[-1] - axis_hem)
+    vertices, faces, grid = loft(np.concatenate([top, wall, hem]), wrap_rings=False)
+    start, end = _fans(len(vertices), around, len(top) + n + len(hem))
+    vertices = np.concatenate([vertices, [axis_top, axis_hem]])
+    faces = np.concatenate([faces, start, end])
+    ring = np.concatenate([grid[..., 0], np.zeros((around, 3)), np.full((around, 3), 2 * m + n)])
+    ring = ring.astype(np.int64) - len(top)
+    # Charts: 0 the wall (around, down its profile, in metres), 1 the waist cap, 2 the hem cap (plan view).
+    chart = np.where(ring.min(axis=1) < 0, 1, np.where(ring.max(axis=1) >= n, 2, 0))
     mean_r = float(radius.mean())
     profile = np.r_[0.0, np.cumsum(np.abs(np.diff(levels)))]
-    along = np.r_[
-        profile,
-        profile[-1] + skirt.thickness + (profile[-1] - profile[::-1]),
-        2 * profile[-1] + 2 * skirt.thickness,
-    ]
-    ring_index = grid[..., 0].astype(np.int64)
-    u = grid[..., 1] / around * 2.0 * np.pi * mean_r
-    v = -along[np.minimum(ring_index, 2 * n)]
-    chart = (ring_index.min(axis=1) >= n).astype(np.int64)  # 0 outer wall, 1 inner wall
-    faces, corner_uv = _outward(vertices, faces, np.stack([u, v], axis=-1))
+    around_m = np.concatenate([grid[..., 1], np.zeros((2 * around, 3))]) / around * 2.0 * np.pi * mean_r
+    wall_uv = np.stack([around_m, -profile[np.clip(ring, 0, n - 1)]], axis=-1)
+    plan_uv = vertices[faces][..., [0, 2]] - center
+    corner_uv = np.where((chart == 0)[:, None, None], wall_uv, plan_uv)
+    faces, corner_uv = _outward(vertices, faces, corner_uv)
     return Piece(vertices, faces, corner_uv, chart, skirt.region)
+
+
+def _fans(n_vertices: int, around: int, n_rings: int) -> tuple[np.ndarray, np.ndarray]:
+    """Faces closing a lofted open tube: fans from two new vertices (numbered n_vertices and n_vertices + 1)
+    to its first and last ring, wound as the loft's quads are."""
+    k = np.arange(around)
+    start = np.stack([np.full(around, n_vertices), (k + 1) % around, k], axis=1)
+    last = (n_rings - 1) * around
+    end = np.stack([np.full(around, n_vertices + 1), last + k, last + (k + 1) % around], axis=1)
+    return start, end
 
 
 def _along_leg(body: Body, side: str, coord: float) -> np.ndarray:
@@ -240,11 +259,7 @@ def _tube(path: np.ndarray, widths: np.ndarray, depths: np.ndarray, strands, reg
     rings = path[:, None, :] + (rings - path[:, None, :]) * (1.0 + grooves[..., None])
     vertices, faces, grid = loft(rings, wrap_rings=False)
     # Close both ends with a fan to the path's end points.
-    n = len(vertices)
-    k = np.arange(around)
-    start = np.stack([np.full(around, n), (k + 1) % around, k], axis=1)
-    last = (len(path) - 1) * around
-    end = np.stack([np.full(around, n + 1), last + k, last + (k + 1) % around], axis=1)
+    start, end = _fans(len(vertices), around, len(path))
     vertices = np.concatenate([vertices, path[[0, -1]]])
     faces_all = np.concatenate([faces, start, end])
     perimeter = float(np.mean(np.pi * (widths + depths)))

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import shutil
 import tomllib
 
 import numpy as np
@@ -140,6 +141,16 @@ def test_resume_keeps_complete_subjects_and_refuses_another_seed(clean_dataset):
     assert (clean_dataset / "synth_0000" / "scan.obj").stat().st_mtime_ns == before
     with pytest.raises(InputError, match="seed=0, not 5"):
         synthesize_dataset(clean_dataset, 1, 5, SMALL)
+
+
+def test_resume_refuses_a_subject_an_older_generator_made(clean_dataset, tmp_path):
+    """v1 built skirts hollow: its subjects are not mixed with v2's (docs/synth.md)."""
+    old = tmp_path / "synth_0000"
+    shutil.copytree(clean_dataset / "synth_0000", old)
+    toml = old / "subject.toml"
+    toml.write_text(toml.read_text().replace('"datagen.synth v2"', '"datagen.synth v1"'))
+    with pytest.raises(InputError, match="generator='datagen.synth v1', not 'datagen.synth v2'"):
+        synthesize_dataset(tmp_path, 1, 0, SMALL)
 
 
 def test_bad_options_are_config_errors(tmp_path):

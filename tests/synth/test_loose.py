@@ -13,14 +13,17 @@ import numpy as np
 import pytest
 import trimesh
 from PIL import Image
+from scipy.spatial import cKDTree
 from typer.testing import CliRunner
 
 from datagen.cli import app
 from datagen.core.errors import ConfigError, InputError
 from datagen.run.bake import bake
+from datagen.sample.labels import winding_numbers
 from datagen.shards.reader import ShardDataset
 from datagen.shards.verify import verify_shards
-from datagen.synth.generate import SynthOptions, synthesize_dataset
+from datagen.subjects.prepare import prepare_subject
+from datagen.synth.generate import SynthOptions, parse_defects, synthesize_dataset
 from datagen.synth.looseness import looseness
 from tests.synth.conftest import SMALL
 from tests.synth.test_generate import FILES
@@ -64,7 +67,9 @@ def loose_dataset(tmp_path_factory):
 
 def test_the_default_style_is_what_it_was_before_styles(clean_dataset):
     folder = clean_dataset / "synth_0000"
-    got = {n: hashlib.sha256((folder / n).read_bytes()).hexdigest() for n in DEFAULT_SUBJECT_0_BYTES}
+    # Generator v2 changed skirts only (this subject wears none): its subject.toml differs in that line alone.
+    v1 = {n: (folder / n).read_bytes().replace(b'"datagen.synth v2"', b'"datagen.synth v1"') for n in DEFAULT_SUBJECT_0_BYTES}
+    got = {n: hashlib.sha256(data).hexdigest() for n, data in v1.items()}
     assert got == DEFAULT_SUBJECT_0_BYTES
     params = np.load(folder / "body.npz")
     assert sorted(params.files) == sorted(DEFAULT_SUBJECT_0_PARAM_SUMS)
@@ -153,3 +158,50 @@ def test_the_synth_command_takes_the_style(loose_dataset, tmp_path):
     assert (tmp_path / "synth_0000" / "scan.obj").read_bytes() == (loose_dataset / "synth_0000" / "scan.obj").read_bytes()
     bad = subprocess.run([sys.executable, "-m", "datagen.cli", *args, "--style", "baggy"], capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.strip() == "error: unknown outfit style 'baggy'; known: default, loose"
+
+
+def _under_the_skirt(body_vertices: np.ndarray, body_faces: np.ndarray, scan: trimesh.Trimesh) -> tuple:
+    """At 30% of the body's height (under a long skirt): the winding numbers of the body and of the scan midway
+    between the legs, and the median distance from the body's legs there to the scan's nearest vertex."""
+    y0, y1 = body_vertices[:, 1].min(), body_vertices[:, 1].max()
+    y = y0 + 0.3 * (y1 - y0)
+    legs = body_vertices[np.abs(body_vertices[:, 1] - y) < 0.01]
+    mid = np.array([[np.median(legs[:, 0]), y, np.median(legs[:, 2])]])
+    gap = cKDTree(scan.vertices).query(legs)[0]
+    return (
+        float(winding_numbers(body_vertices, body_faces, mid)[0]),
+        float(winding_numbers(scan.vertices, scan.faces, mid)[0]),
+        float(np.median(gap)),
+    )
+
+
+@pytest.mark.parametrize("defects", [False, True])
+def test_a_skirt_is_solid_and_hides_the_legs_as_a_fused_scan_does(loose_dataset, tmp_path, defects):
+    """synth_0000 (loose) wears a long skirt: between its legs under the skirt is inside the scan, and the legs
+    it covers are cut away (a scanner never sees them), clean and with the real-scan traits, once loaded."""
+    folder = loose_dataset / "synth_0000"
+    if defects:  # all but self_intersecting, whose pressed thighs leave no room for a skirt (outfits.py)
+        traits = sorted(parse_defects("all") - {"self_intersecting"})
+        folder = synthesize_dataset(tmp_path, 1, 0, dataclasses.replace(LOOSE, defects=tuple(traits)))[0]
+    assert "long_skirt" in tomllib.loads((folder / "subject.toml").read_text())["extra"]["outfit"]
+    subject = prepare_subject(folder)  # the canonical frame, whatever units and up axis the files carry
+    scan = trimesh.Trimesh(subject.scan.vertices, subject.scan.faces, process=False)
+    body, inside, gap = _under_the_skirt(subject.body.vertices, subject.body.faces, scan)
+    assert body < 0.1 and inside > 0.9  # measured 0.00 / 1.00 (the hollow skirt before: -0.03)
+    assert gap > 0.03  # measured 11 cm (the legs kept before: 0.0)
+
+
+def test_the_solid_skirt_bakes_into_labels_inside_it(loose_dataset, tmp_path):
+    """The bake's G_o labels agree: points between the legs under the skirt are labelled inside."""
+    shards = tmp_path / "shards"
+    result = bake(loose_dataset / "synth_0000", ROOT / "render_configs" / "tiny.toml", shards, workers=1)
+    assert not result.failures
+    rec = ShardDataset(shards).subject("synth_0000")
+    body_v = rec.body_vertices_of()
+    sample = rec.samples(0)
+    points, labels = sample["occupancy_points"].astype(np.float64), sample["occupancy_labels"]
+    outside_body = sample["occupancy_body_sdf"] > 0.02  # 2 cm off the skin: only cloth can be inside there
+    skirt_band = (points[:, 1] < np.percentile(body_v[:, 1], 40)) & (points[:, 1] > np.percentile(body_v[:, 1], 15))
+    # Under the skirt and off the legs much is cloth's inside (the band also holds points outside the skirt).
+    share = labels[outside_body & skirt_band].mean()
+    assert share > 0.3, share  # measured 0.41 of 231 points (the hollow skirt before: 0.11)

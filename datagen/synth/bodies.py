@@ -49,7 +49,7 @@ STATURE_RANGE = (1.50, 1.98)
 class Body:
     params: dict[str, np.ndarray]  # ANNY parameters, as saved to body.npz
     pose_name: str
-    legs_apart: bool  # a skirt tube can hang around the legs
+    legs_apart: bool  # a skirt can hang around the legs
     vertices: np.ndarray  # (V, 3) posed, y up, metres
     faces: np.ndarray  # (F, 3)
     rest_vertices: np.ndarray  # (V, 3) the same body unposed (ANNY's rest A-pose)

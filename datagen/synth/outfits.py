@@ -1,7 +1,7 @@
 """The outfit sampler: which garments a synthetic person wears, their cut, length and looseness.
 
 Lengths are drawn against the body's rest-pose landmarks (garments.Landmarks), so a knee-length skirt sits
-at the knee of every body; combinations that cannot be built are avoided (no skirt tube around thighs that
+at the knee of every body; combinations that cannot be built are avoided (no skirt around thighs that
 leave the vertical, a jacket over a skirt ends on its waistband).
 """
 

@@ -47,7 +47,7 @@ class Pose:
     name: str
     ops: tuple[JointOp, ...]
     yaw_deg: float = 0.0  # whole-body turn about +y
-    legs_apart: bool = True  # False when the thighs leave the vertical (sitting): no skirt tube fits
+    legs_apart: bool = True  # False when the thighs leave the vertical (sitting): no skirt fits
 
 
 def unit(x: float, y: float, z: float) -> np.ndarray:

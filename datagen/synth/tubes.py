@@ -129,10 +129,12 @@ def skirt_piece(
     top = axis_top + shrink[:, None, None] * (wall[0] - axis_top)
     hem = axis_hem + shrink[::-1, None, None] * (wall[-1] - axis_hem)
     vertices, faces, grid = loft(np.concatenate([top, wall, hem]), wrap_rings=False)
-    start, end = _fans(len(vertices), around, len(top) + n + len(hem))
+    n_rings = len(top) + n + len(hem)
+    start, end = _fans(len(vertices), around, n_rings)
     vertices = np.concatenate([vertices, [axis_top, axis_hem]])
     faces = np.concatenate([faces, start, end])
-    ring = np.concatenate([grid[..., 0], np.zeros((around, 3)), np.full((around, 3), 2 * m + n)])
+    # Each corner's ring counted from the wall's first; the fans' centres lie before the first ring, after the last.
+    ring = np.concatenate([grid[..., 0], np.full((around, 3), -1), np.full((around, 3), n_rings)])
     ring = ring.astype(np.int64) - len(top)
     # Charts: 0 the wall (around, down its profile, in metres), 1 the waist cap, 2 the hem cap (plan view).
     chart = np.where(ring.min(axis=1) < 0, 1, np.where(ring.max(axis=1) >= n, 2, 0))

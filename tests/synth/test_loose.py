@@ -23,8 +23,11 @@ from datagen.sample.labels import winding_numbers
 from datagen.shards.reader import ShardDataset
 from datagen.shards.verify import verify_shards
 from datagen.subjects.prepare import prepare_subject
-from datagen.synth.generate import SynthOptions, parse_defects, synthesize_dataset
+from datagen.synth import garments, outfits, tubes
+from datagen.synth.bodies import random_body
+from datagen.synth.generate import SynthOptions, parse_defects, stage_rng, synthesize_dataset
 from datagen.synth.looseness import looseness
+from datagen.synth.surface import body_surface
 from tests.synth.conftest import SMALL
 from tests.synth.test_generate import FILES
 
@@ -158,6 +161,21 @@ def test_the_synth_command_takes_the_style(loose_dataset, tmp_path):
     assert (tmp_path / "synth_0000" / "scan.obj").read_bytes() == (loose_dataset / "synth_0000" / "scan.obj").read_bytes()
     bad = subprocess.run([sys.executable, "-m", "datagen.cli", *args, "--style", "baggy"], capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.strip() == "error: unknown outfit style 'baggy'; known: default, loose"
+
+
+def test_the_skirt_piece_is_one_closed_outward_surface():
+    """What tubes.skirt_piece hands the assembly, for loose synth_0000's skirt: watertight, wound one way, with a
+    positive volume, and its three charts (wall, waist cap, hem cap) all present."""
+    body = random_body(stage_rng(0, 0, "body"))  # the generator's own streams, as synthesize_subject draws them
+    surface = body_surface(body, LOOSE.edge_length)
+    lm = garments.landmarks(body, surface)
+    garment_rng = stage_rng(0, 0, "garments")
+    outfit = outfits.OUTFIT_STYLES["loose"](garment_rng, body, lm)
+    dressed = garments.dress(surface, body, lm, outfit, garment_rng)
+    piece = tubes.skirt_piece(outfit.skirt, body, surface, dressed.under_outer, garment_rng)
+    mesh = trimesh.Trimesh(piece.vertices, piece.faces, process=False)
+    assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
+    assert sorted(np.unique(piece.face_chart)) == [0, 1, 2]
 
 
 def _under_the_skirt(body_vertices: np.ndarray, body_faces: np.ndarray, scan: trimesh.Trimesh) -> tuple:

@@ -32,34 +32,40 @@ import numpy as np
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # learning_table
 
+# The SeSDF forms, spelled out so that a variant means the same model whatever the preset's default: HEAD is the
+# `light` preset before session 10 (n from a head of f_sd, the occupancy prior from the body's d'), GRADIENT since
+# (n the gradient of the evolved d, the prior from that d; docs/sesdf.md "Normals of the SeSDF").
+HEAD = {"sdf_normals": "head", "occupancy_prior_from": "body"}
+GRADIENT = {"sdf_normals": "gradient", "occupancy_prior_from": "evolved"}
+
 VARIANTS = {
-    "full": {},
+    "full": {},  # the preset as committed (GRADIENT since session 10)
     "without_sesdf": {"model": {"use_sesdf": False}},
     "without_encoding": {"model": {"distance_encoding": False}},
     "2d_only": {"model": {"use_3d": False}},
-    # The presets' occupancy prior off (docs/sesdf.md "Occupancy prior"): the form before issue 14.
-    "full_without_prior": {"model": {"occupancy_prior_m": 0.0}},
+    # The preset before session 10, and the variants tried on it (their tables in docs/benchmarks.md).
+    "full_head_normals": {"model": HEAD},
+    # The occupancy prior off (docs/sesdf.md "Occupancy prior"): the form before issue 14.
+    "full_without_prior": {"model": {**HEAD, "occupancy_prior_m": 0.0}},
     # The prior read from the SeSDF's evolved d instead of the body's d' (the default before the loose split).
-    "full_evolved_prior": {"model": {"occupancy_prior_from": "evolved"}},
+    "full_evolved_prior": {"model": {**HEAD, "occupancy_prior_from": "evolved"}},
     "without_sesdf_without_prior": {"model": {"use_sesdf": False, "occupancy_prior_m": 0.0}},
     # d supervised off the surface too (L_off, docs/sesdf.md "Off-surface SDF"); with the prior from d' or d.
-    "full_off_surface": {"loss": {"lambda_off": 10.0}},
-    "full_off_surface_evolved_prior": {"loss": {"lambda_off": 10.0}, "model": {"occupancy_prior_from": "evolved"}},
+    "full_off_surface": {"loss": {"lambda_off": 10.0}, "model": HEAD},
+    "full_off_surface_evolved_prior": {"loss": {"lambda_off": 10.0}, "model": {**HEAD, "occupancy_prior_from": "evolved"}},
     # A softer prior (logits = f_o - d'/5 cm): far from the body f_o can overturn it with smaller logits.
-    "full_soft_prior": {"model": {"occupancy_prior_m": 0.05}},
+    "full_soft_prior": {"model": {**HEAD, "occupancy_prior_m": 0.05}},
     "without_sesdf_soft_prior": {"model": {"use_sesdf": False, "occupancy_prior_m": 0.05}},
-    # n = the gradient of d (docs/sesdf.md "Normals of the SeSDF"): L_r is the eikonal term on d, so d is an SDF
-    # off the surface as well; with the prior from d' or from that d.
-    "full_gradient_normals": {"model": {"sdf_normals": "gradient"}},
-    "full_gradient_normals_evolved_prior": {"model": {"sdf_normals": "gradient", "occupancy_prior_from": "evolved"}},
+    # n = the gradient of d: L_r is the eikonal term on d, so d is an SDF off the surface as well; with the prior
+    # from d' or from that d (GRADIENT, the preset since session 10).
+    "full_gradient_normals": {"model": {**GRADIENT, "occupancy_prior_from": "body"}},
+    "full_gradient_normals_evolved_prior": {"model": GRADIENT},
     # The direct form (f_sd predicts d itself, not a change of d'), n from its gradient: the residual form tested.
-    "full_direct_gradient_normals": {"model": {"sdf_residual": False, "sdf_normals": "gradient"}},
+    "full_direct_gradient_normals": {"model": {**GRADIENT, "sdf_residual": False, "occupancy_prior_from": "body"}},
     # The eikonal weight 10x (lambda_r 1): L_r stayed at 0.22-0.28 with the default 0.1 (loss weights tested).
-    "full_gradient_normals_evolved_prior_eikonal": {
-        "model": {"sdf_normals": "gradient", "occupancy_prior_from": "evolved"}, "loss": {"lambda_r": 1.0},
-    },
+    "full_gradient_normals_evolved_prior_eikonal": {"model": GRADIENT, "loss": {"lambda_r": 1.0}},
     # Trained on the exact fit or a perturbed copy, uniformly (ICON's augmentation; scripts/bench_perturb.py).
-    "full_mixed_fits": {"data": {"body_fit": "mixed"}},
+    "full_mixed_fits": {"data": {"body_fit": "mixed"}},  # on the preset, as "full" is
 }
 
 RECIPE = """name = "bench-train-light"

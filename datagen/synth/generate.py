@@ -257,7 +257,7 @@ def _assemble(
         n_local = int(piece.face_chart.max()) + 1
         region = garments.REGION[piece.region]
         keep = np.ones(len(piece.faces), dtype=bool)
-        if name == "skirt":  # a scanner sees neither the legs inside a skirt nor its waist cap inside the torso
+        if piece.cuts_covered:  # a scanner sees neither the legs inside a skirt nor its waist cap inside the torso
             keep = ~faces_covered(piece.vertices, piece.faces, (scan.vertices, scan.faces))
             scan = scan.without_faces(faces_covered(scan.vertices, scan.faces, (piece.vertices, piece.faces)))
         scan = replace(scan, charts=scan.charts + tuple((region, f"{name}_{k}") for k in range(n_local)))

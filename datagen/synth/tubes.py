@@ -3,7 +3,7 @@ and the hem as a fused scan closes them) and long hair, ponytails and buns (clos
 of the head).
 
 Each is a closed (watertight) surface of its own that overlaps the body where it attaches, as the pieces of a
-fused scan do. UVs are per face corner in metres (around, along), so a seam never splits the geometry.
+fused scan do; a piece that `cuts_covered` (a skirt) has the assembly cut away what each hides of the other. UVs are per face corner in metres (around, along), so a seam never splits the geometry.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ class Piece:
     corner_uv: np.ndarray  # (F, 3, 2) metres
     face_chart: np.ndarray  # (F,) local chart number (0, 1, ...)
     region: str
+    cuts_covered: bool = False  # the body's faces inside it, and its faces inside the body, are unseen
 
 
 def loft(rings: np.ndarray, wrap_rings: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -145,7 +146,7 @@ def skirt_piece(
     plan_uv = vertices[faces][..., [0, 2]] - center
     corner_uv = np.where((chart == 0)[:, None, None], wall_uv, plan_uv)
     faces, corner_uv = _outward(vertices, faces, corner_uv)
-    return Piece(vertices, faces, corner_uv, chart, skirt.region)
+    return Piece(vertices, faces, corner_uv, chart, skirt.region, cuts_covered=True)
 
 
 def _fans(n_vertices: int, around: int, n_rings: int) -> tuple[np.ndarray, np.ndarray]:

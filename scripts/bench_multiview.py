@@ -13,6 +13,11 @@ go to its eval_given / eval_selfcalibrated folders and are reused when their set
 Self-calibration does not depend on the model: each subject is calibrated once per invocation and its cameras
 reused for every run.
 
+Fine-tuned (`--init-from NAME --steps N`): each run starts from the weights of bench_train's single-view run
+OUT/runs/NAME_sS (its saved config, with `data.views` = 3 and the fusion) and trains N more steps with 3 views;
+`--steps 0` scores the single-view model fused at test time. A "one view" row then scores the single-view
+model itself on the same views, each view reconstructed alone (mean over the views).
+
 Prints (and writes OUT/bench_multiview{TAG}.md / .json): seconds per 3-view training step of the model alone per
 fusion (forward + backward + Adam, one batch held in memory, occlusion gaps included), then one table: rows =
 fusion, then the body fit alone (the body through the same extraction; it uses no camera) and the extraction
@@ -49,6 +54,13 @@ def parse_args() -> argparse.Namespace:
     ap.add_argument("--out", type=Path, default=Path("out/bench_multiview"))
     bench_train.add_data_arguments(ap)  # the same data as bench_train
     ap.add_argument("--epochs", type=int, default=30)
+    ap.add_argument("--steps", type=int, default=None, help="train this many steps instead of --epochs")
+    ap.add_argument(
+        "--init-from",
+        default=None,
+        metavar="NAME",
+        help="fine-tune bench_train's single-view runs OUT/runs/NAME_sSEED (e.g. long400_full) with 3 views",
+    )
     ap.add_argument("--lr-step-epochs", type=int, default=None, help="override train.lr_step_epochs")
     ap.add_argument("--seeds", type=int, default=3, help="train.seed = 0 .. SEEDS - 1 per fusion")
     ap.add_argument("--fusions", default="occlusion,mean,visibility")
@@ -82,13 +94,20 @@ def prepare(args) -> dict[str, Path]:
     return shards
 
 
+def source_run(seed: int, args) -> Path | None:
+    """The single-view bench_train run a fine-tuned run starts from (None: trained from scratch)."""
+    return args.out / "runs" / f"{args.init_from}_s{seed}" if args.init_from else None
+
+
 def run_config(fusion: str, seed: int, args):
+    """`light` (or the source run's saved config when fine-tuning) with 3 views, the fusion and the seed."""
     from sesdf.config import load_config
 
     overrides = {"data": {"views": 3}, "model": {"fusion": fusion}, "train": {"seed": seed}}
     if args.lr_step_epochs:
         overrides["train"]["lr_step_epochs"] = args.lr_step_epochs
-    return load_config("light", overrides=overrides)
+    source = source_run(seed, args)
+    return load_config("light", source / "config.toml" if source else None, overrides=overrides)
 
 
 def step_seconds(shards: Path, fusions: list[str], args) -> dict[str, float]:
@@ -101,31 +120,35 @@ def step_seconds(shards: Path, fusions: list[str], args) -> dict[str, float]:
     return out
 
 
-def train_run(shards: Path, run: Path, cfg, epochs: int) -> dict:
+def train_run(shards: Path, run: Path, cfg, args, init_from: Path | None) -> dict:
+    from sesdf.checkpoint import latest_checkpoint
     from sesdf.train import train
 
     if not (run / "done.json").is_file():
-        r = train(shards, run, cfg, epochs=epochs, resume=(run / "config.toml").exists(), progress=False)
+        resume = latest_checkpoint(run) is not None
+        r = train(shards, run, cfg, steps=args.steps, epochs=None if args.steps is not None else args.epochs,
+                  resume=resume, progress=False, init_from=init_from)  # fmt: skip
         (run / "done.json").write_text(json.dumps({"step": r.step, "seconds": r.seconds, "losses": r.losses}))
     return json.loads((run / "done.json").read_text())
 
 
-def evaluate_run(run: Path, test: Path, cameras: str, args, calibrations: dict) -> dict:
-    """The run's fused evaluation with these cameras: means, body row, floor, calibration; reused when done
-    with the same settings on the same trained run (delete the eval_* folders to re-evaluate)."""
+def evaluate_run(run: Path, test: Path, cameras: str, args, calibrations: dict, mode: str = "fused") -> dict:
+    """The run's evaluation (fused, or each view alone: mode "single") with these cameras: means, body row,
+    floor, calibration; reused when done with the same settings on the same trained run (delete the eval_*
+    folders to re-evaluate)."""
     from sesdf.checkpoint import atomic_write_text
     from sesdf.evaluate import eval_settings, evaluate
 
     yaws = tuple(float(y) for y in args.yaws.split(","))
     low, high = (float(x) for x in args.initial_yaw_error.split(","))
     ecfg, rcfg = eval_settings(run, resolution=args.eval_resolution, samples=args.eval_samples, yaws_deg=yaws,
-                               mode="fused", cameras=cameras, initial_yaw_error_deg=(low, high),
+                               mode=mode, cameras=cameras, initial_yaw_error_deg=(low, high),
                                selfcalib=args.selfcalib)  # fmt: skip
-    trained = json.loads((run / "done.json").read_text())
+    trained = json.loads((run / "done.json").read_text()) if (run / "done.json").is_file() else {}
     key = json.loads(
         json.dumps({"eval": asdict(ecfg), "reconstruct": asdict(rcfg), "run": trained})
     )  # as read back
-    folder = run / f"eval_{cameras}"
+    folder = run / (f"eval_{cameras}" if mode == "fused" else f"eval_{mode}_{args.yaws.replace(',', '_')}")
     summary = folder / "summary.json"
     if summary.is_file() and json.loads(summary.read_text())["settings"] == key:
         return json.loads(summary.read_text())
@@ -160,13 +183,16 @@ def verdicts(results: dict, fusions: list[str], seeds: int) -> list[str]:
     return lines
 
 
-def table(results: dict, fusions: list[str], args, seeds: int) -> str:
+def table(results: dict, fusions: list[str], args, seeds: int, single: list[dict]) -> str:
     first = next(iter(results.values()))[0]
     body, floor = first["given"]["body"], first["given"]["floor_mm"]
     res = first["given"]["settings"]["reconstruct"]["resolution"]
+    length = f"{args.steps} steps" if args.steps is not None else f"{args.epochs} epochs"
+    if args.init_from:
+        length = f"{length} fine-tuned from the single-view runs {args.init_from}_sSEED"
     lines = [
         f"`light` preset, data.views = 3, {args.train} train / {args.test} held-out synthetic subjects "
-        f"({args.style} outfits), {args.epochs} epochs, {seeds} seed(s) per fusion; eval: one fused reconstruction "
+        f"({args.style} outfits), {length}, {seeds} seed(s) per fusion; eval: one fused reconstruction "
         f"from the views at yaws {args.yaws}, grid {res}; ICON's Chamfer / P2S (cm) and normal error against the "
         f"scan, mean ± std over seeds. Self-calibrated: every view started {args.initial_yaw_error.replace(',', '-')} deg off in "
         f"yaw (random sign), {args.selfcalib} settings.",
@@ -177,6 +203,10 @@ def table(results: dict, fusions: list[str], args, seeds: int) -> str:
     for f in fusions:
         cells = [learning_table.cell(stats(results, f, c)[k], seeds) for c in CAMERAS for k, _ in METRICS]
         lines.append(f"| {f} | " + " | ".join(cells) + " |")
+    if single:
+        st = learning_table.seed_stats([e["mean"] for e in single])
+        cells = [learning_table.cell(st[k], len(single)) for k, _ in METRICS]
+        lines.append(f"| one view (the single-view model, each view alone) | {' | '.join(cells)} | | | |")
     body_cells = [learning_table.cell((body[k], 0.0), 1) for k, _ in METRICS]
     lines.append(f"| body fit only | {' | '.join(body_cells)} | {' | '.join(body_cells)} |")
     lines += ["", f"Extraction floor: the exact body SDF through this extraction scores Chamfer {floor:.2f} mm "
@@ -211,7 +241,7 @@ def main() -> None:
     for fusion in fusions:
         for seed in range(args.seeds):
             run = args.out / "runs" / "multiview" / f"{args.tag}{fusion}_seed{seed}"
-            info = train_run(shards["train"], run, run_config(fusion, seed, args), args.epochs)
+            info = train_run(shards["train"], run, run_config(fusion, seed, args), args, source_run(seed, args))
             entry = {"steps": info["step"], "train_s": info["seconds"]}
             for cameras in CAMERAS:
                 entry[cameras] = evaluate_run(run, shards["test"], cameras, args, calibrations)
@@ -219,7 +249,11 @@ def main() -> None:
             g, c = entry["given"]["mean"], entry["selfcalibrated"]["mean"]
             print(f"{fusion} seed {seed}: {info['step']} steps in {info['seconds']:.0f} s; Chamfer given "
                   f"{g['icon_chamfer_cm']:.3f}, self-calibrated {c['icon_chamfer_cm']:.3f} cm", flush=True)  # fmt: skip
-    text = table(results, fusions, args, args.seeds)
+    single = []  # the single-view source model, each view reconstructed alone
+    for seed in range(args.seeds if args.init_from else 0):
+        single.append(evaluate_run(source_run(seed, args), shards["test"], "given", args, calibrations, "single"))
+        print(f"one view, seed {seed}: Chamfer {single[-1]['mean']['icon_chamfer_cm']:.3f} cm", flush=True)
+    text = table(results, fusions, args, args.seeds, single)
     if timing:
         text += "\n\nSeconds per 3-view training step (light, batch 4, model alone): " + ", ".join(
             f"{f} {s:.2f}" for f, s in timing.items()
@@ -227,7 +261,7 @@ def main() -> None:
     print(text)
     (args.out / f"bench_multiview{args.tag}.md").write_text(text + "\n")
     (args.out / f"bench_multiview{args.tag}.json").write_text(
-        json.dumps({"timing_s_per_step": timing, "runs": results}, indent=1)
+        json.dumps({"timing_s_per_step": timing, "runs": results, "one_view": single}, indent=1)
     )
 
 

@@ -78,6 +78,14 @@ def train_command(
         str | None,
         typer.Option("--holdout", help="Comma-separated subject ids never trained on (data.holdout)."),
     ] = None,
+    init_from: Annotated[
+        Path | None,
+        typer.Option(
+            "--init-from",
+            help="Start a new run from this checkpoint's (or run folder's) weights, e.g. a single-view model "
+            "fine-tuned with 3 views; its model config must match but for the fusion.",
+        ),
+    ] = None,
 ) -> None:
     """Train SeSDF on shards. Resumable exactly: N steps + --resume + N more = 2N steps."""
     from sesdf.config import load_config
@@ -92,7 +100,8 @@ def train_command(
         cfg = load_config(preset, config, overrides=held) if named else None
         if cfg is not None:
             typer.echo(f"{cfg.name}: {count_parameters(SeSDFNet(cfg.model)):,d} parameters")
-        result = train(shards, out, cfg, steps=steps, epochs=epochs, resume=resume, progress=progress)
+        result = train(shards, out, cfg, steps=steps, epochs=epochs, resume=resume, progress=progress,
+                       init_from=init_from)  # fmt: skip
     except DatagenError as e:
         fail(str(e))
     loss = result.losses.get("total", float("nan"))

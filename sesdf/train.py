@@ -5,16 +5,21 @@ scripts/plot_metrics.py), step_XXXXXXXX.pt (the last `keep_last` checkpoints). `
 `--epochs N` are totals for the run folder, so resuming with a larger N continues the same run, and
 training 2N steps equals training N, resuming, and training N more (exactly: same batches, same RNG,
 same optimiser and scheduler state).
+
+`init_from` starts a new run from another run's weights (fine-tuning: a single-view model trained on further
+with 3 views and a fusion): the model config must be the same but for the fusion, which has no weights; the
+optimiser, scheduler and step start afresh, and the run folder's init_from.json names the source.
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import torch
@@ -145,12 +150,15 @@ def train(
     resume: bool = False,
     progress: bool = True,
     on_step: Callable[[int, dict[str, float]], None] | None = None,
+    init_from: str | Path | None = None,
 ) -> TrainResult:
-    """Train on `shards` into `run_dir` until `steps` total steps, or `epochs` total epochs (default: the config's)."""
+    """Train on `shards` into `run_dir` until `steps` total steps, or `epochs` total epochs (default: the config's);
+    a new run starts from the weights of the checkpoint (or run folder) `init_from` when given."""
     run_dir = Path(run_dir)
     cfg, state, goal = _resolve_run(run_dir, cfg, steps, epochs, resume)
     device, model, opt, sched = _build(cfg)
     step, position = _resume(state, model, opt, sched, device)
+    _initialise(run_dir, model, cfg, init_from, resumed=state is not None)
     _rewrite_log(run_dir / "metrics.csv", step)
     result = TrainResult(run_dir, step, position.epoch if position else 0, count_parameters(model))
     loader = ShardLoader(shards, cfg, position)
@@ -226,6 +234,34 @@ def _resume(state: dict | None, model, opt, sched, device) -> tuple[int, LoaderP
     if device.type == "cuda" and state.get("cuda_rng") is not None:
         torch.cuda.set_rng_state_all(state["cuda_rng"])
     return int(state["step"]), LoaderPosition.from_dict(state["loader"])
+
+
+# The model fields that carry no weights: a fine-tuned run may change them.
+WEIGHTLESS_MODEL_FIELDS = ("fusion", "fusion_eps")
+
+
+def _initialise(run_dir: Path, model: SeSDFNet, cfg: SesdfConfig, init_from, resumed: bool) -> None:
+    """Load `init_from`'s weights into a new run's model and record the source in init_from.json; a resumed
+    run must name the source it began from (or none)."""
+    record = run_dir / "init_from.json"
+    if resumed:
+        began = json.loads(record.read_text())["checkpoint"] if record.is_file() else None
+        if init_from is not None and (began is None or Path(began) != Path(init_from).resolve()):
+            raise ConfigError(f"this run did not start from {init_from} (it started from {began or 'scratch'}); "
+                              "resume it without --init-from", run_dir)  # fmt: skip
+        return
+    if init_from is None:
+        return
+    source = load_checkpoint(init_from)
+    theirs = checkpoint_config(source).model
+    same = replace(theirs, **{k: getattr(cfg.model, k) for k in WEIGHTLESS_MODEL_FIELDS})
+    if same != cfg.model:
+        differ = [f.name for f in fields(cfg.model) if getattr(same, f.name) != getattr(cfg.model, f.name)]
+        raise ConfigError(f"--init-from's model differs from this config's in {', '.join(differ)}; only "
+                          f"{', '.join(WEIGHTLESS_MODEL_FIELDS)} may change", source["path"])  # fmt: skip
+    model.load_state_dict(source["model"])
+    atomic_write_text(record, json.dumps({"checkpoint": str(Path(source["path"]).resolve()),
+                                          "step": int(source["step"])}, indent=1))  # fmt: skip
 
 
 def _check_finite(terms: dict[str, torch.Tensor], step: int, epoch: int, run_dir: Path) -> None:

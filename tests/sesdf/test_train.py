@@ -105,6 +105,28 @@ def test_multi_view_training_and_fused_evaluation(tiny_shards, tmp_path):
     assert report.rows[0].yaws == [0.0, 90.0, 180.0] and report.settings["mode"] == "fused"
 
 
+def test_a_single_view_run_fine_tuned_with_two_views_starts_from_its_weights(tiny_shards, tmp_path):
+    # init_from: the new run's step 0 is the source's weights (a 0-step run saves them unchanged); only the
+    # fusion may differ; the source is recorded, and a resume may not name another one.
+    single = config_with(train={"checkpoint_every": 1000})
+    source = train(tiny_shards, tmp_path / "single", single, steps=2, progress=False).checkpoint
+    multi = config_with(data={"views": 2}, model={"fusion": "mean"}, train={"checkpoint_every": 1000})
+    copied = train(tiny_shards, tmp_path / "copied", multi, steps=0, progress=False, init_from=source)
+    theirs, ours = load_checkpoint(source)["model"], load_checkpoint(copied.checkpoint)["model"]
+    assert ours.keys() == theirs.keys() and all(torch.equal(ours[k], theirs[k]) for k in ours)
+    run = tmp_path / "tuned"
+    tuned = train(tiny_shards, run, multi, steps=2, progress=False, init_from=tmp_path / "single")
+    assert tuned.step == 2 and np.isfinite(tuned.losses["total"])
+    assert any(not torch.equal(load_checkpoint(run)["model"][k], theirs[k]) for k in theirs)  # it trained on
+    assert '"step": 2' in (run / "init_from.json").read_text()
+    with pytest.raises(ConfigError, match="resume it without --init-from"):
+        train(tiny_shards, run, None, steps=3, resume=True, progress=False, init_from=tmp_path / "copied")
+    assert train(tiny_shards, run, None, steps=3, resume=True, progress=False, init_from=source).step == 3
+    other = config_with(model={"sdf_normals": "gradient"})
+    with pytest.raises(ConfigError, match="differs from this config's in sdf_normals"):
+        train(tiny_shards, tmp_path / "other", other, steps=1, progress=False, init_from=source)
+
+
 def test_gradient_normals_train_and_come_back_from_the_checkpoint(tiny_shards, tmp_path):
     # sdf_normals = gradient: the eikonal and normal losses act on d's own gradient; the run learns, and the
     # checkpoint rebuilds the same one-output f_sd (the option is saved with the model's arguments).

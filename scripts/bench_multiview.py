@@ -220,6 +220,14 @@ def table(results: dict, fusions: list[str], args, seeds: int, single: list[dict
     empty = sum(e[c]["empty"] for runs in results.values() for e in runs for c in CAMERAS)
     if empty:
         lines += ["", f"{empty} reconstruction(s) found no surface (left out of the means)."]
+    def chamfers(entries: list[dict]) -> str:
+        return " / ".join(f"{e['mean']['icon_chamfer_cm']:.3f}" for e in entries)
+
+    per_seed = [f"{f} {chamfers([e['given'] for e in results[f]])}" for f in fusions]
+    if single:
+        per_seed.append(f"one view {chamfers(single)}")
+    lines += ["", "Chamfer per seed (given cameras; seeds share their single-view start when fine-tuned): "
+              + "; ".join(per_seed) + "."]  # fmt: skip
     lines += ["", "Fusions against occlusion (a difference no larger than the larger std is no difference):"]
     return "\n".join(lines + verdicts(results, fusions, seeds))
 

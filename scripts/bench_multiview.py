@@ -121,13 +121,11 @@ def step_seconds(shards: Path, fusions: list[str], args) -> dict[str, float]:
 
 
 def train_run(shards: Path, run: Path, cfg, args, init_from: Path | None) -> dict:
-    from sesdf.checkpoint import latest_checkpoint
     from sesdf.train import train
 
     if not (run / "done.json").is_file():
-        resume = latest_checkpoint(run) is not None
         r = train(shards, run, cfg, steps=args.steps, epochs=None if args.steps is not None else args.epochs,
-                  resume=resume, progress=False, init_from=init_from)  # fmt: skip
+                  resume=(run / "config.toml").exists(), progress=False, init_from=init_from)  # fmt: skip
         (run / "done.json").write_text(json.dumps({"step": r.step, "seconds": r.seconds, "losses": r.losses}))
     return json.loads((run / "done.json").read_text())
 
@@ -144,7 +142,7 @@ def evaluate_run(run: Path, test: Path, cameras: str, args, calibrations: dict, 
     ecfg, rcfg = eval_settings(run, resolution=args.eval_resolution, samples=args.eval_samples, yaws_deg=yaws,
                                mode=mode, cameras=cameras, initial_yaw_error_deg=(low, high),
                                selfcalib=args.selfcalib)  # fmt: skip
-    trained = json.loads((run / "done.json").read_text()) if (run / "done.json").is_file() else {}
+    trained = json.loads((run / "done.json").read_text())
     key = json.loads(
         json.dumps({"eval": asdict(ecfg), "reconstruct": asdict(rcfg), "run": trained})
     )  # as read back

@@ -246,7 +246,10 @@ def _initialise(run_dir: Path, model: SeSDFNet, cfg: SesdfConfig, init_from, res
     record = run_dir / "init_from.json"
     if resumed:
         began = json.loads(record.read_text())["checkpoint"] if record.is_file() else None
-        if init_from is not None and (began is None or Path(began) != Path(init_from).resolve()):
+        named = Path(init_from) if init_from is not None else None
+        if named is not None and named.is_dir():  # a run folder names its latest checkpoint, as load_checkpoint reads it
+            named = latest_checkpoint(named) or named
+        if named is not None and (began is None or Path(began) != named.resolve()):
             raise ConfigError(f"this run did not start from {init_from} (it started from {began or 'scratch'}); "
                               "resume it without --init-from", run_dir)  # fmt: skip
         return

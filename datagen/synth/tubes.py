@@ -3,7 +3,8 @@ and the hem as a fused scan closes them) and long hair, ponytails and buns (clos
 of the head).
 
 Each is a closed (watertight) surface of its own that overlaps the body where it attaches, as the pieces of a
-fused scan do; a piece that `cuts_covered` (a skirt) has the assembly cut away what each hides of the other. UVs are per face corner in metres (around, along), so a seam never splits the geometry.
+fused scan do; a piece that `cuts_covered` (a skirt) has the assembly cut away what each hides of the other.
+UVs are per face corner in metres (around, along), so a seam never splits the geometry.
 """
 
 from __future__ import annotations

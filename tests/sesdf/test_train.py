@@ -122,6 +122,8 @@ def test_a_single_view_run_fine_tuned_with_two_views_starts_from_its_weights(tin
     with pytest.raises(ConfigError, match="resume it without --init-from"):
         train(tiny_shards, run, None, steps=3, resume=True, progress=False, init_from=tmp_path / "copied")
     assert train(tiny_shards, run, None, steps=3, resume=True, progress=False, init_from=source).step == 3
+    # The run folder it was started from names the same checkpoint.
+    assert train(tiny_shards, run, None, steps=4, resume=True, progress=False, init_from=source.parent).step == 4
     other = config_with(model={"sdf_normals": "gradient"})
     with pytest.raises(ConfigError, match="differs from this config's in sdf_normals"):
         train(tiny_shards, tmp_path / "other", other, steps=1, progress=False, init_from=source)

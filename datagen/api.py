@@ -7,7 +7,8 @@
 - Body features and surface sampling: `body_features`, `sample_surface`, `face_areas_and_normals`,
   `vertex_normals`; meshes: `read_mesh_geometry`, `read_mesh_with_normals`; body fits: `BodyFit`.
 - Self-calibration of cameras and body fit from views: `SelfCalibSettings`, `SelfCalibResult`,
-  `loose_clothing_settings`, `selfcalibrate`, `relative_yaw_errors`, `write_cameras`.
+  `loose_clothing_settings`, `selfcalibrate`, `relative_yaw_errors`, `write_cameras`; with detector keypoints:
+  `read_openpose`, `BODY25`, `keypoint_calibration`, `joints_from_params`.
 - Crash-safe outputs: `atomic_file`, `atomic_write_bytes`, `check_output_folder`; `progress_bar`.
 - Configs: `parse_dataclass`, `read_toml`; errors: `DatagenError`, `InputError`, `ConfigError`, `OutputError`.
 - Command lines: `fail`, `run_app`, `version_option`, `parse_numbers` (one error line, one --version).
@@ -30,6 +31,7 @@ from datagen.core.errors import ConfigError, DatagenError, InputError, OutputErr
 from datagen.core.progress_bar import progress_bar
 
 if TYPE_CHECKING:  # imported on first use (see __getattr__)
+    from datagen.fit.keypoints import BODY25, joints_from_params, keypoint_calibration, read_openpose
     from datagen.fit.selfcalib import (
         SelfCalibResult,
         SelfCalibSettings,
@@ -47,6 +49,7 @@ if TYPE_CHECKING:  # imported on first use (see __getattr__)
     from datagen.subjects.record import BodyFit
 
 _LAZY = {
+    "BODY25": "datagen.fit.keypoints",
     "BodyFit": "datagen.subjects.record",
     "SelfCalibResult": "datagen.fit.selfcalib",
     "SelfCalibSettings": "datagen.fit.selfcalib",
@@ -56,9 +59,12 @@ _LAZY = {
     "collate_records": "datagen.shards.torch_dataset",
     "body_features": "datagen.sample.body_features",
     "face_areas_and_normals": "datagen.sample.surface",
+    "joints_from_params": "datagen.fit.keypoints",
+    "keypoint_calibration": "datagen.fit.keypoints",
     "loose_clothing_settings": "datagen.fit.selfcalib",
     "read_mesh_geometry": "datagen.subjects.meshio",
     "read_mesh_with_normals": "datagen.subjects.meshio",
+    "read_openpose": "datagen.fit.keypoints",
     "relative_yaw_errors": "datagen.fit.selfcalib",
     "sample_surface": "datagen.sample.surface",
     "selfcalibrate": "datagen.fit.selfcalib",
@@ -67,6 +73,7 @@ _LAZY = {
 }
 
 __all__ = [
+    "BODY25",
     "BodyFit",
     "Camera",
     "ConfigError",
@@ -86,12 +93,15 @@ __all__ = [
     "face_areas_and_normals",
     "fail",
     "framing_half_height",
+    "joints_from_params",
+    "keypoint_calibration",
     "loose_clothing_settings",
     "parse_dataclass",
     "parse_numbers",
     "progress_bar",
     "read_mesh_geometry",
     "read_mesh_with_normals",
+    "read_openpose",
     "read_toml",
     "relative_yaw_errors",
     "run_app",

@@ -23,6 +23,7 @@ Timings on a shared machine are noisy: the load average is printed with them. Th
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import tempfile
@@ -38,6 +39,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 from datagen.core.camera import Camera, framing_half_height  # noqa: E402
 from datagen.fit.align import AlignSettings, FitLevel, align_body, quick_settings  # noqa: E402
+from datagen.fit.keypoints import ANNY_JOINTS, body25_points, keypoint_calibration, read_openpose  # noqa: E402
 from datagen.fit.selfcalib import (  # noqa: E402
     SelfCalibSettings,
     loose_clothing_settings,
@@ -115,7 +117,11 @@ KEYPOINT_JOINTS = ("root", "neck01", "head", "shoulder01.L", "shoulder01.R", "lo
 # "body25_hands", as a whole-body detector (OpenPose's hands, COCO-WholeBody) adds each finger's base and tip.
 BODY25_JOINTS = KEYPOINT_JOINTS + ("eye.L", "eye.R", "toe1-1.L", "toe1-1.R", "toe5-1.L", "toe5-1.R")
 FINGER_JOINTS = tuple(f"finger{k}-{s}.{side}" for side in "LR" for k in range(1, 6) for s in (1, 3))
-KEYPOINT_SETS = {"main": KEYPOINT_JOINTS, "body25": BODY25_JOINTS, "body25_hands": BODY25_JOINTS + FINGER_JOINTS}
+KEYPOINT_SETS = {"main": KEYPOINT_JOINTS, "body25": BODY25_JOINTS, "body25_hands": BODY25_JOINTS + FINGER_JOINTS,
+                 "openpose": tuple(ANNY_JOINTS.values())}  # fmt: skip
+# "openpose": what `sesdf reconstruct --keypoints` does with a detector's files: BODY_25 JSON written per view (the
+# fit's BODY_25 points projected, noise added, OpenPose's pixel centres), read back with read_openpose and matched
+# to the fit by keypoint_calibration: body25 less ANNY's head joint (BODY_25 has no point for it), 20 points.
 
 
 def simulated_keypoints(
@@ -128,6 +134,20 @@ def simulated_keypoints(
     kps = [np.c_[c.project(body.joints[rows])[0] + rng.normal(0, noise_px, (len(rows), 2)), np.ones(len(rows))]
            for c in truth]  # fmt: skip
     return replace(settings, keypoint_joints=tuple(rows)), kps
+
+
+def openpose_keypoints(body, truth: list[Camera], settings: SelfCalibSettings, rng, noise_px: float, folder: Path):
+    """The "openpose" set: detector files for the true cameras (`noise_px` Gaussian pixel noise, confidence 1)
+    taken through sesdf reconstruct's path. Returns the body, settings and keypoints for selfcalibrate."""
+    points = body25_points(body)
+    detected = []
+    for k, camera in enumerate(truth):
+        uv = camera.project(np.nan_to_num(points))[0] + rng.normal(0, noise_px, (len(points), 2))
+        found = np.where(np.isfinite(points[:, :1]), np.c_[uv - 0.5, np.ones(len(points))], 0.0)
+        path = folder / f"view{k}_keypoints.json"
+        path.write_text(json.dumps({"people": [{"pose_keypoints_2d": found.ravel().tolist()}]}))
+        detected.append(read_openpose(path))
+    return keypoint_calibration(body, detected, settings, folder)
 
 
 def keypoint_yaw_bound_deg(body, camera: Camera, noise_px: float, joints=KEYPOINT_JOINTS) -> float:
@@ -205,13 +225,17 @@ def bench_selfcalib_loose(
     truth, masks = scan_masks(subject, LOOSE_YAWS, resolution, seed)
     turns = rng.uniform(10, 12, len(truth)) * rng.choice([-1.0, 1.0], len(truth))
     start = [replace(c, yaw_deg=c.yaw_deg + float(d)) for c, d in zip(truth, turns, strict=True)] if offset else truth
-    kps, bound = None, None
+    kps, bound, body = None, None, subject.body
     if keypoint_noise_px is not None:
         bound = [keypoint_yaw_bound_deg(subject.body, c, keypoint_noise_px, keypoint_joints) for c in truth]
-        settings, kps = simulated_keypoints(subject.body, truth, settings, np.random.default_rng([seed, 226]),
-                                            keypoint_noise_px, keypoint_joints)  # fmt: skip
+        kp_rng = np.random.default_rng([seed, 226])
+        if keypoint_joints == KEYPOINT_SETS["openpose"]:
+            with tempfile.TemporaryDirectory() as tmp:
+                body, settings, kps = openpose_keypoints(body, truth, settings, kp_rng, keypoint_noise_px, Path(tmp))
+        else:
+            settings, kps = simulated_keypoints(body, truth, settings, kp_rng, keypoint_noise_px, keypoint_joints)
     t0 = time.perf_counter()
-    result = selfcalibrate(masks, start, subject.body, settings, keypoints=kps)
+    result = selfcalibrate(masks, start, body, settings, keypoints=kps)
     row = {
         "id": subject.id,
         "start": "10-12 deg off" if offset else "exact",
@@ -266,8 +290,8 @@ def main() -> None:
     )  # fmt: skip
     parser.add_argument(
         "--keypoint-set", choices=tuple(KEYPOINT_SETS), default="main",
-        help="with --keypoint-noise: main (15 body joints), body25 (+ eyes, big and small toes) or body25_hands "
-        "(+ the base and tip of every finger)",
+        help="with --keypoint-noise: main (15 body joints), body25 (+ eyes, big and small toes), body25_hands "
+        "(+ the base and tip of every finger) or openpose (BODY_25 files through sesdf reconstruct's reader)",
     )  # fmt: skip
     parser.add_argument(
         "--keypoint-weight", type=float, default=None,

@@ -146,15 +146,67 @@ def reconstruct_command(
     resolution: Annotated[
         int | None, typer.Option("--resolution", help="Grid cells along the longest side.")
     ] = None,
+    keypoints: Annotated[
+        list[Path] | None,
+        typer.Option(
+            "--keypoints",
+            help="OpenPose BODY_25 JSON per image (repeat, in --images' order): detector keypoints that pin "
+            "the self-calibrated cameras where loose clothes leave the masks ambiguous.",
+        ),
+    ] = None,
+    body_params: Annotated[
+        Path | None,
+        typer.Option(
+            "--body-params",
+            help="The same fit's parameter file (.npz), for its skeleton joints with --keypoints (a mesh of "
+            "SMPL-X's or SMPL's topology alone gives nose, eyes, ears, toes and heels).",
+        ),
+    ] = None,
+    body_model: Annotated[
+        Literal["anny", "smplx", "smpl"] | None,
+        typer.Option("--body-model", help="The model of --body-params."),
+    ] = None,
+    smplx_model: Annotated[
+        Path | None,
+        typer.Option(
+            "--smplx-model",
+            help="Your SMPL-X (or SMPL) model file, for --body-params of those models (default: "
+            "$DATAGEN_SMPLX_MODEL).",
+        ),
+    ] = None,
+    selfcalib: Annotated[
+        Literal[SELFCALIB_SETTINGS],
+        typer.Option(
+            "--selfcalib",
+            help="Self-calibration settings: default | loose (clothes far from the body: dresses, long coats) "
+            "| quick (one 64 px level).",
+        ),
+    ] = "default",
+    keypoint_weight: Annotated[
+        float | None,
+        typer.Option(
+            "--keypoint-weight",
+            min=0.0,
+            help="With --keypoints: their term's weight per squared half-image-height (default 10, set for "
+            "~1.5 px detector noise at 256-512 px; exact keypoints bear 100).",
+        ),
+    ] = None,
 ) -> None:
     """Reconstruct a clothed mesh from images, masks and a body fit (grid occupancy + marching cubes)."""
+    from dataclasses import replace
+
     from sesdf.reconstruct import reconstruct_files
+    from sesdf.selfcalib_eval import selfcalib_settings
 
     try:
         yaws = None if initial_yaws is None else list(parse_numbers(initial_yaws, "--initial-yaws"))
+        calibration = selfcalib_settings(selfcalib)
+        if keypoint_weight is not None:
+            calibration = replace(calibration, keypoint_weight=keypoint_weight)
         path, nv, nf, cams = reconstruct_files(
-            ckpt, images, masks, body, out, cameras, resolution, yaws, self_calibrate
-        )
+            ckpt, images, masks, body, out, cameras, resolution, yaws, self_calibrate, calibration,
+            keypoints=keypoints, body_params=body_params, body_model=body_model, smplx_model=smplx_model,
+        )  # fmt: skip
     except DatagenError as e:
         fail(str(e))
     if cams is not None:

@@ -414,20 +414,45 @@ def reconstruct_files(
     initial_yaws: list[float] | None = None,
     self_calibrate: bool = True,
     calibration: SelfCalibSettings | None = None,
+    keypoints: list[Path] | None = None,
+    body_params: Path | None = None,
+    body_model: str | None = None,
+    smplx_model: Path | None = None,
 ) -> tuple[Path, int, int, Path | None]:
     """The `sesdf reconstruct` command: returns the mesh path, its vertex and face counts, and the cameras
     file that self-calibration wrote (None when `cameras` were given or `self_calibrate` is off).
 
     Without `cameras`, the views are uncalibrated (SeSDF Sec. 3.3): each starts at datagen's framing at its
     `initial_yaws` guess (default: spread evenly) and `datagen.api.selfcalibrate` recovers its camera from its
-    mask and the body fit; the cameras go to OUT's name + `.cameras.json`, in the renderer's records."""
-    from datagen.api import BodyFit, SelfCalibSettings, read_mesh_geometry, selfcalibrate, write_cameras
+    mask and the body fit; the cameras go to OUT's name + `.cameras.json`, in the renderer's records.
+    `keypoints`: one OpenPose BODY_25 JSON file per image, which pin the cameras where loose clothes leave the
+    masks ambiguous; their points come from the body mesh (SMPL-X / SMPL topology: nose, eyes, ears, toes, heels)
+    and from `body_params` (the same fit's `body_model` parameters, SMPL-X / SMPL evaluated with `smplx_model`:
+    the skeleton joints)."""
+    from datagen.api import (
+        BodyFit,
+        SelfCalibSettings,
+        joints_from_params,
+        keypoint_calibration,
+        read_mesh_geometry,
+        read_openpose,
+        selfcalibrate,
+        write_cameras,
+    )
 
     if len(images) != len(masks) or not images:
         raise InputError(f"give one --masks per --images (got {len(images)} images, {len(masks)} masks)")
+    if keypoints and (cameras is not None or not self_calibrate):
+        raise InputError("--keypoints calibrate the cameras: they need self-calibration (no --cameras, no "
+                         "--no-self-calibrate)")  # fmt: skip
+    if keypoints and len(keypoints) != len(images):
+        raise InputError(f"give one --keypoints per --images (got {len(images)} images, {len(keypoints)} files)")
     model, cfg = load_model(ckpt)
     rcfg = cfg.reconstruct if resolution is None else replace(cfg.reconstruct, resolution=resolution)
     body_v, body_f = read_mesh_geometry(body, "body mesh")
+    body_fit = BodyFit(body_v, body_f, np.zeros((0, 3)), "mesh")
+    if body_params is not None:
+        body_fit = joints_from_params(body_fit, body_params, body_model, smplx_model)
     rgbs = [read_image(p, mask=False) for p in images]
     alphas = [read_image(p, mask=True) for p in masks]
     for rgb, alpha, p in zip(rgbs, alphas, masks, strict=True):
@@ -441,9 +466,11 @@ def reconstruct_files(
         height = float(body_v[:, 1].max() - body_v[:, 1].min())
         cams = default_cameras(len(rgbs), w, h, height, yaws=initial_yaws)
         if self_calibrate:
-            body_fit = BodyFit(body_v, body_f, np.zeros((0, 3)), "mesh")
-            found = selfcalibrate(alphas, cams, body_fit, calibration or SelfCalibSettings(),
-                                  names=[str(m) for m in masks])  # fmt: skip
+            settings, kps = calibration or SelfCalibSettings(), None
+            if keypoints:
+                detected = [read_openpose(k) for k in keypoints]
+                body_fit, settings, kps = keypoint_calibration(body_fit, detected, settings, body_params or body)
+            found = selfcalibrate(alphas, cams, body_fit, settings, names=[str(m) for m in masks], keypoints=kps)
             cams = found.cameras
             written = Path(out).with_name(Path(out).stem + ".cameras.json")
             write_cameras(written, found)

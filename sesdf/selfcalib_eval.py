@@ -60,9 +60,10 @@ class GroupCalibration:
 
 
 def selfcalib_settings(name: str) -> SelfCalibSettings:
-    """Settings "default": datagen's defaults (what `sesdf reconstruct` uses); "loose": datagen's settings for
-    clothes far from the body (`loose_clothing_settings`, docs/alignment.md "Loose clothing"); "quick": only
-    the defaults' first level (64 px; about a third of the time, for tests and quick looks)."""
+    """Settings "default": datagen's defaults (`sesdf reconstruct`'s unless its --selfcalib says otherwise);
+    "loose": datagen's settings for clothes far from the body (`loose_clothing_settings`, docs/alignment.md
+    "Loose clothing"); "quick": only the defaults' first level (64 px; about a third of the time, for tests and
+    quick looks)."""
     if name == "loose":
         return loose_clothing_settings()
     settings = SelfCalibSettings()

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from datagen.core.errors import InputError
+from datagen.subjects.record import similarity_onto
 
 
 @dataclass
@@ -89,8 +90,6 @@ class AnnyPoseShape:
 def anny_model_to_frame(body, tolerance: float = 1e-3) -> np.ndarray | None:
     """The similarity taking `anny_body(body.params)` onto `body.vertices`, or None when ANNY cannot re-pose
     this fit (no or unusable parameters, other topology, or a residual above `tolerance` metres)."""
-    import trimesh
-
     from datagen.subjects.anny_body import anny_body
 
     if body.model != "anny":  # empty params are ANNY's defaults, still a valid fit
@@ -101,8 +100,5 @@ def anny_model_to_frame(body, tolerance: float = 1e-3) -> np.ndarray | None:
         return None
     if model.vertices.shape != body.vertices.shape:
         return None
-    matrix, _, cost = trimesh.registration.procrustes(
-        model.vertices, body.vertices, reflection=False, translation=True, scale=True, return_cost=True
-    )
-    residual = np.sqrt(cost / len(body.vertices))  # procrustes' cost is the summed squared distance
+    matrix, residual = similarity_onto(model.vertices, body.vertices)
     return matrix if residual <= tolerance else None

@@ -175,30 +175,43 @@ def load_body(manifest: Manifest, smplx_model: str | Path | None = None) -> tupl
         return BodyFit(vertices=vertices, faces=faces, joints=np.zeros((0, 3)), model="mesh"), provenance
     params_path = manifest.body_params
     provenance.update(params=str(params_path), body=str(params_path))
+    model_file = manifest.body_model_file or smplx_model
+    if model != "anny" and model_file is None:
+        params = smplx_fit.check_params(_read_params(params_path), model, params_path)
+        if manifest.body_mesh is None:
+            raise InputError(f"body.model = '{model}' needs the {model.upper()} model file: set body.model_file "
+                             "in subject.toml, pass --smplx-model or set DATAGEN_SMPLX_MODEL", manifest.path)
+        vertices, faces = read_mesh_geometry(manifest.body_mesh)
+        provenance.update(body=str(manifest.body_mesh), body_from=smplx_fit.MESH_FALLBACK)
+        return BodyFit(vertices=vertices, faces=faces, joints=np.zeros((0, 3)), model=model,
+                       params=params), provenance
+    fit = body_from_params(model, params_path, model_file)
+    if model != "anny":
+        provenance["model_file"] = str(model_file)
+    if manifest.body_mesh is not None:
+        check_body_cache(fit.vertices, manifest.body_mesh)
+        provenance["body_mesh"] = str(manifest.body_mesh)
+    return fit, provenance
+
+
+def body_from_params(model: str, params_path: Path, model_file: str | Path | None = None) -> BodyFit:
+    """The body (vertices, faces, joints) that an ANNY, SMPL-X or SMPL parameter file (.npz) gives, in the
+    model's own frame; SMPL-X/SMPL need their `model_file`."""
     raw = _read_params(params_path)
     if model == "anny":
         params = anny_body.check_params(raw, str(params_path))
         mesh = anny_body.anny_body(params, str(params_path))
         params = {k: params[k] for k in raw}  # keep what the file gave; the defaults fill the rest
-    else:
-        params = smplx_fit.check_params(raw, model, params_path)
-        model_file = manifest.body_model_file or smplx_model
+    elif model in ("smplx", "smpl"):
         if model_file is None:
-            if manifest.body_mesh is None:
-                raise InputError(f"body.model = '{model}' needs the {model.upper()} model file: set body.model_file "
-                                 "in subject.toml, pass --smplx-model or set DATAGEN_SMPLX_MODEL", manifest.path)
-            vertices, faces = read_mesh_geometry(manifest.body_mesh)
-            provenance.update(body=str(manifest.body_mesh), body_from=smplx_fit.MESH_FALLBACK)
-            return BodyFit(vertices=vertices, faces=faces, joints=np.zeros((0, 3)), model=model,
-                           params=params), provenance
+            raise InputError(f"a {model.upper()} fit needs the {model.upper()} model file (--smplx-model or "
+                             "DATAGEN_SMPLX_MODEL)", params_path)
+        params = smplx_fit.check_params(raw, model, params_path)
         mesh = smplx_fit.model_body(params, model_file, model)
-        provenance["model_file"] = str(model_file)
-    if manifest.body_mesh is not None:
-        check_body_cache(mesh.vertices, manifest.body_mesh)
-        provenance["body_mesh"] = str(manifest.body_mesh)
-    fit = BodyFit(vertices=mesh.vertices, faces=mesh.faces, joints=mesh.joints, model=model, params=params,
-                  pelvis_index=mesh.pelvis_index)
-    return fit, provenance
+    else:
+        raise InputError(f"unknown body model '{model}' (parameter fits: anny, smplx, smpl)", params_path)
+    return BodyFit(vertices=mesh.vertices, faces=mesh.faces, joints=mesh.joints, model=model, params=params,
+                   pelvis_index=mesh.pelvis_index)
 
 
 def check_body_cache(model_vertices: np.ndarray, mesh_path: Path) -> None:

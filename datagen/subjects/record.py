@@ -84,6 +84,17 @@ def apply_transform(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ matrix[:3, :3].T + matrix[:3, 3]
 
 
+def similarity_onto(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, float]:
+    """The similarity (rotation, uniform scale, translation; no reflection) taking `source` points onto the
+    same rows of `target` in the least-squares sense, and its RMS residual in `target`'s units."""
+    import trimesh
+
+    matrix, _, cost = trimesh.registration.procrustes(
+        source, target, reflection=False, translation=True, scale=True, return_cost=True
+    )
+    return matrix, float(np.sqrt(cost))  # procrustes' cost is the (weight-normalised) mean squared distance
+
+
 def invert_similarity(matrix: np.ndarray) -> np.ndarray:
     """Exact inverse of s*R + t (R orthonormal): (R^T / s) and -(R^T / s) t, better conditioned than inv()."""
     linear = np.asarray(matrix, dtype=np.float64)[:3, :3]

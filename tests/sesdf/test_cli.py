@@ -131,3 +131,57 @@ def test_reconstruct_without_cameras_self_calibrates_them(tiny_shards, tmp_path)
     relative = (found[1].yaw_deg - found[0].yaw_deg) - (truth[1].yaw_deg - truth[0].yaw_deg)
     assert abs((relative + 180.0) % 360.0 - 180.0) < 4.0, [c.yaw_deg for c in found]
     assert (found[0].width, found[0].height) == (truth[0].width, truth[0].height)
+
+
+def test_reconstruct_with_openpose_keypoints_recovers_cameras_the_masks_alone_miss(
+    tiny_shards, synth_subjects, tmp_path
+):
+    from dataclasses import replace
+
+    from datagen.api import BodyFit, InputError, joints_from_params, read_mesh_geometry
+    from datagen.fit.keypoints import body25_points
+    from sesdf.reconstruct import read_cameras, reconstruct_files
+    from sesdf.selfcalib_eval import selfcalib_settings
+
+    run = tmp_path / "run"
+    assert sesdf("train", "--shards", str(tiny_shards), "--out", str(run), "--steps", "1", "--no-progress").returncode == 0
+    files = export_views(tiny_shards, "synth_0001", (0.0, 90.0), tmp_path / "in")
+    truth = read_cameras(files["cameras"][0], 2)
+    params = synth_subjects / "synth_0001" / "body.npz"
+    v, f = read_mesh_geometry(files["body"][0])
+    points = body25_points(joints_from_params(BodyFit(v, f, np.zeros((0, 3)), "mesh"), params, "anny"))
+    # What OpenPose writes for the true cameras: integer pixel centres, (0, 0, 0) where a point is not found.
+    keypoints = []
+    for k, camera in enumerate(truth):
+        uv, _ = camera.project(np.nan_to_num(points))
+        kp = np.where(np.isfinite(points[:, :1]), np.c_[uv - 0.5, np.full(25, 0.9)], 0.0)
+        keypoints.append(tmp_path / f"view{k}_keypoints.json")
+        keypoints[-1].write_text(json.dumps({"people": [{"pose_keypoints_2d": kp.ravel().tolist()}]}))
+
+    def relative_error(path):
+        found = read_cameras(path, 2)
+        turned = (found[1].yaw_deg - found[0].yaw_deg) - (truth[1].yaw_deg - truth[0].yaw_deg)
+        return abs((turned + 180.0) % 360.0 - 180.0)
+
+    start = ["--initial-yaws", "14,78"]  # relative yaw 26 degrees off
+    args = ["reconstruct", "--ckpt", str(run), "--body", str(files["body"][0]), "--out", str(tmp_path / "kp.ply"),
+            "--resolution", "16", "--selfcalib", "quick", "--keypoint-weight", "100", "--body-params", str(params),
+            "--body-model", "anny", *start]  # fmt: skip
+    for img, msk, kp in zip(files["images"], files["masks"], keypoints, strict=True):
+        args += ["--images", str(img), "--masks", str(msk), "--keypoints", str(kp)]
+    r = sesdf(*args)
+    assert r.returncode == 0 or "no surface" in r.stderr, r.stderr  # an almost untrained model may find none
+    with_keypoints = relative_error(tmp_path / "kp.cameras.json")
+    try:  # the same start and settings without keypoints
+        reconstruct_files(run, files["images"], files["masks"], files["body"][0], tmp_path / "masks.ply",
+                          resolution=16, initial_yaws=[14.0, 78.0],
+                          calibration=replace(selfcalib_settings("quick"), keypoint_weight=100.0))  # fmt: skip
+    except InputError as e:
+        assert "no surface" in str(e)
+    masks_alone = relative_error(tmp_path / "masks.cameras.json")
+    assert with_keypoints < 1.5 and masks_alone > 5.0, (with_keypoints, masks_alone)  # measured 0.60, 15.8
+    # Keypoints are for self-calibration only; a count that does not match the images is named.
+    r = sesdf(*args, "--cameras", str(files["cameras"][0]))
+    assert r.returncode == 2 and "need self-calibration" in r.stderr
+    r = sesdf(*args, "--keypoints", str(keypoints[0]))
+    assert r.returncode == 2 and "give one --keypoints per --images (got 2 images, 3 files)" in r.stderr

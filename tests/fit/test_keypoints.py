@@ -1,0 +1,121 @@
+"""OpenPose BODY_25 files and the body-fit points they name (datagen/fit/keypoints.py)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from datagen.core.errors import InputError
+from datagen.fit.keypoints import BODY25, body25_points, joints_from_params, keypoint_calibration, read_openpose
+from datagen.fit.selfcalib import SelfCalibSettings
+from datagen.subjects.anny_body import anny_body, default_params
+from datagen.subjects.record import BodyFit
+from tests.subjects.fixtures import smplx_params
+from tests.subjects.smplx_model import smplx_template, write_smplx_model
+
+
+def write_openpose(path, people):
+    path.write_text(json.dumps({"version": 1.3, "people": [{"pose_keypoints_2d": p} for p in people]}))
+    return path
+
+
+def test_read_openpose_takes_the_most_confident_person_in_our_pixel_centres(tmp_path):
+    faint = np.tile([10.0, 20.0, 0.1], 25)
+    sure = np.tile([100.0, 200.0, 0.8], 25)
+    sure[3 * 4 : 3 * 4 + 3] = 0.0  # RWrist not found
+    kp = read_openpose(write_openpose(tmp_path / "k.json", [faint.tolist(), sure.tolist()]))
+    assert kp.shape == (25, 3)
+    # OpenPose's pixel centres are integers (OpenCV's); ours are half-integers.
+    assert np.allclose(kp[0], [100.5, 200.5, 0.8])
+    assert np.allclose(kp[4], [0.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize(
+    "content,needle",
+    [
+        (None, "keypoints file not found"),
+        ("{not json", "not an OpenPose keypoints file"),
+        ('{"people": []}', "found nobody"),
+        (json.dumps({"people": [{"pose_keypoints_2d": [1.0] * 54}]}), "18 points per person where BODY_25 has 25"),
+        (json.dumps({"people": [{"pose_keypoints_2d": [float("nan")] * 75}]}), "NaN or infinite"),
+        (json.dumps({"people": [{"face_keypoints_2d": []}]}), "not an OpenPose keypoints file"),
+    ],
+)
+def test_bad_openpose_files_are_one_line_errors_naming_the_file(tmp_path, content, needle):
+    path = tmp_path / "view0_keypoints.json"
+    if content is not None:
+        path.write_text(content)
+    with pytest.raises(InputError, match=needle) as e:
+        read_openpose(path)
+    assert "view0_keypoints.json" in str(e.value) and "\n" not in str(e.value)
+
+
+def test_anny_points_stand_where_a_person_facing_plus_z_has_them():
+    mesh = anny_body(default_params())
+    points = body25_points(BodyFit(mesh.vertices, mesh.faces, mesh.joints, "anny"))
+    at = {name: points[i] for i, name in enumerate(BODY25)}
+    # ANNY has no nose, ear or heel joint: those take no part.
+    assert {n for n, p in at.items() if np.isnan(p[0])} == {"Nose", "REar", "LEar", "LHeel", "RHeel"}
+    # The person's own left is +x (y up, facing +z), as BODY_25's L.
+    for side in ("Shoulder", "Elbow", "Wrist", "Hip", "Knee", "Ankle", "Eye", "BigToe"):
+        assert at["L" + side][0] > at["R" + side][0] + 0.02, side
+    assert at["LEye"][1] > at["Neck"][1] > at["MidHip"][1] > at["LKnee"][1] > at["LAnkle"][1]
+    assert at["LBigToe"][2] > at["LAnkle"][2] + 0.05  # toes point forward
+
+
+def test_a_mesh_of_smplx_topology_gives_its_vertex_keypoints_and_parameters_add_the_joints(tmp_path):
+    from smplx.vertex_ids import vertex_ids
+
+    model_file = write_smplx_model(tmp_path / "SMPLX_NEUTRAL.npz")
+    params = tmp_path / "fit.npz"
+    np.savez(params, **smplx_params())
+    v, f = smplx_template()
+    mesh_only = BodyFit(v, f, np.zeros((0, 3)), "mesh")
+    points = body25_points(mesh_only)
+    assert np.array_equal(points[BODY25.index("Nose")], v[vertex_ids["smplx"]["nose"]])
+    assert np.isnan(points[BODY25.index("Neck")]).all()  # the skeleton needs the parameters
+
+    from datagen.subjects.generic import body_from_params
+
+    fit = body_from_params("smplx", params, model_file)
+    # The mesh in the cameras' frame: the fit in centimetres, turned and moved; its joints must follow.
+    turn = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+    moved = BodyFit(fit.vertices @ turn.T * 100 + [5.0, -3.0, 2.0], fit.faces, np.zeros((0, 3)), "mesh")
+    found = joints_from_params(moved, params, "smplx", model_file)
+    assert np.allclose(found.joints, fit.joints @ turn.T * 100 + [5.0, -3.0, 2.0], atol=1e-6)
+    assert np.array_equal(found.vertices, moved.vertices) and found.model == "smplx"
+    both = body25_points(found)
+    assert np.isfinite(both).all()  # every BODY_25 point: 14 joints and 11 vertices
+    assert np.allclose(both[BODY25.index("MidHip")], found.joints[0])
+
+
+def test_parameters_of_another_body_are_refused(tmp_path):
+    model_file = write_smplx_model(tmp_path / "SMPLX_NEUTRAL.npz")
+    params = tmp_path / "fit.npz"
+    np.savez(params, **smplx_params())
+    v, f = smplx_template()
+    bent = v.copy()
+    bent[v[:, 1] > 1.2, 0] += 0.3  # not a similarity of the fit
+    with pytest.raises(InputError, match="not one fit") as e:
+        joints_from_params(BodyFit(bent, f, np.zeros((0, 3)), "mesh"), params, "smplx", model_file)
+    assert "fit.npz" in str(e.value)
+    with pytest.raises(InputError, match="give 10475 vertices but the body mesh has 3"):
+        joints_from_params(BodyFit(v[:3], f[:1], np.zeros((0, 3)), "mesh"), params, "smplx", model_file)
+    with pytest.raises(InputError, match="needs its body model named"):
+        joints_from_params(BodyFit(v, f, np.zeros((0, 3)), "mesh"), params, None)
+
+
+def test_keypoint_calibration_keeps_the_points_the_fit_has_and_refuses_none():
+    mesh = anny_body(default_params())
+    body = BodyFit(mesh.vertices, mesh.faces, mesh.joints, "anny")
+    detected = [np.c_[np.arange(50.0).reshape(25, 2), np.full(25, 0.7)] for _ in range(2)]
+    fixed, settings, kps = keypoint_calibration(body, detected, SelfCalibSettings())
+    have = np.flatnonzero(np.isfinite(body25_points(body)[:, 0]))
+    assert len(fixed.joints) == len(have) == 20 and settings.keypoint_joints == tuple(range(20))
+    assert np.array_equal(kps[1], detected[1][have]) and fixed.model == "mesh"  # fixed points: no re-posing
+    plain = BodyFit(mesh.vertices, mesh.faces, np.zeros((0, 3)), "mesh")
+    with pytest.raises(InputError, match="has no BODY_25 keypoints"):
+        keypoint_calibration(plain, detected, SelfCalibSettings())
+    unseen = [np.zeros((25, 3)) for _ in range(2)]
+    with pytest.raises(InputError, match="no view's keypoints include a point the body fit has"):
+        keypoint_calibration(body, unseen, SelfCalibSettings())

@@ -447,6 +447,9 @@ def reconstruct_files(
                          "--no-self-calibrate)")  # fmt: skip
     if keypoints and len(keypoints) != len(images):
         raise InputError(f"give one --keypoints per --images (got {len(images)} images, {len(keypoints)} files)")
+    if body_params is not None and not keypoints:
+        raise InputError("--body-params gives the joints that --keypoints name: without --keypoints it is unused",
+                         body_params)  # fmt: skip
     model, cfg = load_model(ckpt)
     rcfg = cfg.reconstruct if resolution is None else replace(cfg.reconstruct, resolution=resolution)
     body_v, body_f = read_mesh_geometry(body, "body mesh")
@@ -468,7 +471,7 @@ def reconstruct_files(
         if self_calibrate:
             settings, kps = calibration or SelfCalibSettings(), None
             if keypoints:
-                detected = [read_openpose(k) for k in keypoints]
+                detected = [read_openpose(k, (w, h)) for k in keypoints]
                 body_fit, settings, kps = keypoint_calibration(body_fit, detected, settings, body_params or body)
             found = selfcalibrate(alphas, cams, body_fit, settings, names=[str(m) for m in masks], keypoints=kps)
             cams = found.cameras

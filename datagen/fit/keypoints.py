@@ -43,9 +43,10 @@ ANNY_JOINTS = {"Neck": "neck01", "RShoulder": "shoulder01.R", "RElbow": "lowerar
                 "LBigToe": "toe1-1.L", "LSmallToe": "toe5-1.L", "RBigToe": "toe1-1.R", "RSmallToe": "toe5-1.R"}
 
 
-def read_openpose(path: str | Path) -> np.ndarray:
+def read_openpose(path: str | Path, size: tuple[int, int] | None = None) -> np.ndarray:
     """(25, 3) BODY_25 keypoints (u, v, confidence) in our pixel convention from one OpenPose JSON file; with
-    several people, the one found with the most summed confidence."""
+    several people, the one found with the most summed confidence. `size`: the image's (width, height), which
+    every point found must lie in (a detector run on a resized image would not)."""
     path = Path(path)
     if not path.is_file():
         raise InputError("keypoints file not found", path)
@@ -65,7 +66,13 @@ def read_openpose(path: str | Path) -> np.ndarray:
             raise InputError("has NaN or infinite keypoint values", path)
     person = max(found, key=lambda p: float(p[2::3].sum())).reshape(-1, 3).copy()
     person[:, :2] += 0.5  # OpenCV's integer pixel centres -> ours
-    person[person[:, 2] <= 0, :2] = 0.0  # OpenPose writes (0, 0, 0) for a point not found
+    person[person[:, 2] <= 0] = 0.0  # OpenPose writes (0, 0, 0) for a point not found
+    if size is not None:
+        found_at = person[person[:, 2] > 0, :2]
+        if np.any(found_at < 0) or np.any(found_at > np.asarray(size)):
+            lo, hi = found_at.min(0), found_at.max(0)
+            raise InputError(f"keypoints span u {lo[0]:.0f}..{hi[0]:.0f}, v {lo[1]:.0f}..{hi[1]:.0f}, outside the "
+                             f"{size[0]}x{size[1]} image: were they found on another size of it?", path)  # fmt: skip
     return person
 
 

@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from datagen.core.errors import InputError
-from datagen.fit.keypoints import BODY25, body25_points, joints_from_params, keypoint_calibration, read_openpose
+from datagen.fit.keypoints import (
+    BODY25,
+    body25_points,
+    joints_from_params,
+    keypoint_calibration,
+    read_openpose,
+)
 from datagen.fit.selfcalib import SelfCalibSettings
 from datagen.subjects.anny_body import anny_body, default_params
 from datagen.subjects.record import BodyFit
@@ -28,6 +34,15 @@ def test_read_openpose_takes_the_most_confident_person_in_our_pixel_centres(tmp_
     # OpenPose's pixel centres are integers (OpenCV's); ours are half-integers.
     assert np.allclose(kp[0], [100.5, 200.5, 0.8])
     assert np.allclose(kp[4], [0.0, 0.0, 0.0])
+
+
+def test_keypoints_outside_the_image_are_refused(tmp_path):
+    points = np.tile([100.0, 200.0, 0.8], 25)
+    points[3 * 7 : 3 * 7 + 2] = [700.0, 90.0]  # found on a larger copy of the image
+    path = write_openpose(tmp_path / "k.json", [points.tolist()])
+    assert read_openpose(path, (1024, 1024))[7, 0] == 700.5
+    with pytest.raises(InputError, match="span u 100..700, v 90..200, outside the 512x512 image"):
+        read_openpose(path, (512, 512))
 
 
 @pytest.mark.parametrize(

@@ -60,6 +60,9 @@ def test_cli_train_resume_reconstruct(tiny_shards, tmp_path):
          "--yaws must be comma-separated numbers, got '0,left'"),
         (["reconstruct", "--ckpt", "{tmp}/none.pt", "--images", "a.png", "--masks", "a.png", "--body", "b.obj",
           "--out", "{tmp}/o.obj", "--initial-yaws", "0,nan"], "--initial-yaws must be finite numbers"),
+        (["reconstruct", "--ckpt", "{tmp}/none.pt", "--images", "a.png", "--masks", "a.png", "--body", "b.obj",
+          "--out", "{tmp}/o.obj", "--body-params", "fit.npz", "--body-model", "anny"],
+         "fit.npz: --body-params gives the joints that --keypoints name: without --keypoints it is unused"),
         (
             ["train", "--shards", "{shards}", "--out", "{tmp}/r", "--config", "{tmp}/bad.toml"],
             "unknown key 'model.widht'",

@@ -8,7 +8,7 @@
   `vertex_normals`; meshes: `read_mesh_geometry`, `read_mesh_with_normals`; body fits: `BodyFit`.
 - Self-calibration of cameras and body fit from views: `SelfCalibSettings`, `SelfCalibResult`,
   `loose_clothing_settings`, `selfcalibrate`, `relative_yaw_errors`, `write_cameras`; with detector keypoints:
-  `read_openpose`, `BODY25`, `keypoint_calibration`, `joints_from_params`.
+  `read_openpose`, `BODY25`, `body25_points`, `keypoint_calibration`, `joints_from_params`, `simulated_detector`.
 - Crash-safe outputs: `atomic_file`, `atomic_write_bytes`, `check_output_folder`; `progress_bar`.
 - Configs: `parse_dataclass`, `read_toml`; errors: `DatagenError`, `InputError`, `ConfigError`, `OutputError`.
 - Command lines: `fail`, `run_app`, `version_option`, `parse_numbers` (one error line, one --version).
@@ -31,7 +31,14 @@ from datagen.core.errors import ConfigError, DatagenError, InputError, OutputErr
 from datagen.core.progress_bar import progress_bar
 
 if TYPE_CHECKING:  # imported on first use (see __getattr__)
-    from datagen.fit.keypoints import BODY25, joints_from_params, keypoint_calibration, read_openpose
+    from datagen.fit.keypoints import (
+        BODY25,
+        body25_points,
+        joints_from_params,
+        keypoint_calibration,
+        read_openpose,
+        simulated_detector,
+    )
     from datagen.fit.selfcalib import (
         SelfCalibResult,
         SelfCalibSettings,
@@ -57,6 +64,7 @@ _LAZY = {
     "TorchShardDataset": "datagen.shards.torch_dataset",
     "TorchShardMapDataset": "datagen.shards.torch_dataset",
     "collate_records": "datagen.shards.torch_dataset",
+    "body25_points": "datagen.fit.keypoints",
     "body_features": "datagen.sample.body_features",
     "face_areas_and_normals": "datagen.sample.surface",
     "joints_from_params": "datagen.fit.keypoints",
@@ -68,6 +76,7 @@ _LAZY = {
     "relative_yaw_errors": "datagen.fit.selfcalib",
     "sample_surface": "datagen.sample.surface",
     "selfcalibrate": "datagen.fit.selfcalib",
+    "simulated_detector": "datagen.fit.keypoints",
     "vertex_normals": "datagen.subjects.normals",
     "write_cameras": "datagen.fit.selfcalib",
 }
@@ -87,6 +96,7 @@ __all__ = [
     "TorchShardMapDataset",
     "atomic_file",
     "atomic_write_bytes",
+    "body25_points",
     "body_features",
     "check_output_folder",
     "collate_records",
@@ -107,6 +117,7 @@ __all__ = [
     "run_app",
     "sample_surface",
     "selfcalibrate",
+    "simulated_detector",
     "version_option",
     "vertex_normals",
     "write_cameras",

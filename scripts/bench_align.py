@@ -39,7 +39,13 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 from datagen.core.camera import Camera, framing_half_height  # noqa: E402
 from datagen.fit.align import AlignSettings, FitLevel, align_body, quick_settings  # noqa: E402
-from datagen.fit.keypoints import ANNY_JOINTS, body25_points, keypoint_calibration, read_openpose  # noqa: E402
+from datagen.fit.keypoints import (  # noqa: E402
+    BODY25,
+    body25_points,
+    keypoint_calibration,
+    read_openpose,
+    simulated_detector,
+)
 from datagen.fit.selfcalib import (  # noqa: E402
     SelfCalibSettings,
     loose_clothing_settings,
@@ -118,10 +124,19 @@ KEYPOINT_JOINTS = ("root", "neck01", "head", "shoulder01.L", "shoulder01.R", "lo
 BODY25_JOINTS = KEYPOINT_JOINTS + ("eye.L", "eye.R", "toe1-1.L", "toe1-1.R", "toe5-1.L", "toe5-1.R")
 FINGER_JOINTS = tuple(f"finger{k}-{s}.{side}" for side in "LR" for k in range(1, 6) for s in (1, 3))
 KEYPOINT_SETS = {"main": KEYPOINT_JOINTS, "body25": BODY25_JOINTS, "body25_hands": BODY25_JOINTS + FINGER_JOINTS,
-                 "openpose": tuple(ANNY_JOINTS.values())}  # fmt: skip
+                 "openpose": BODY25}  # fmt: skip
 # "openpose": what `sesdf reconstruct --keypoints` does with a detector's files: BODY_25 JSON written per view (the
 # fit's BODY_25 points projected, noise added, OpenPose's pixel centres), read back with read_openpose and matched
-# to the fit by keypoint_calibration: body25 less ANNY's head joint (BODY_25 has no point for it), 20 points.
+# to the fit by keypoint_calibration: all 25 (ANNY's joints, and its nose, ear and heel vertices; not its head
+# joint, which BODY_25 has no point for).
+
+
+def keypoint_points(body, joints) -> np.ndarray:
+    """The 3D points of a KEYPOINT_SETS entry on `body`: ANNY joints by name, or for "openpose" the BODY_25 points."""
+    if joints == BODY25:
+        points = body25_points(body)
+        return points[np.isfinite(points[:, 0])]
+    return body.joints[[joint_index(j) for j in joints]]
 
 
 def simulated_keypoints(
@@ -139,11 +154,9 @@ def simulated_keypoints(
 def openpose_keypoints(body, truth: list[Camera], settings: SelfCalibSettings, rng, noise_px: float, folder: Path):
     """The "openpose" set: detector files for the true cameras (`noise_px` Gaussian pixel noise, confidence 1)
     taken through sesdf reconstruct's path. Returns the body, settings and keypoints for selfcalibrate."""
-    points = body25_points(body)
     detected = []
-    for k, camera in enumerate(truth):
-        uv = camera.project(np.nan_to_num(points))[0] + rng.normal(0, noise_px, (len(points), 2))
-        found = np.where(np.isfinite(points[:, :1]), np.c_[uv - 0.5, np.ones(len(points))], 0.0)
+    for k, found in enumerate(simulated_detector(body, truth, noise_px, rng)):
+        found[found[:, 2] > 0, :2] -= 0.5  # OpenPose's integer pixel centres
         path = folder / f"view{k}_keypoints.json"
         path.write_text(json.dumps({"people": [{"pose_keypoints_2d": found.ravel().tolist()}]}))
         detected.append(read_openpose(path))
@@ -155,7 +168,7 @@ def keypoint_yaw_bound_deg(body, camera: Camera, noise_px: float, joints=KEYPOIN
     `noise_px` Gaussian keypoint noise leaves, with the view's target and scale free (their directions projected
     out of d(pixels)/d(yaw)). A front view of a skeleton is nearly flat in depth, so its yaw moves the joints only
     by their depth offsets and the bound is wide (docs/alignment.md "Keypoints on loose clothing")."""
-    points = body.joints[[joint_index(j) for j in joints]]
+    points = keypoint_points(body, joints)
 
     def pixels(cam: Camera) -> np.ndarray:
         return cam.project(points)[0].ravel()

@@ -283,6 +283,19 @@ def eval_command(
             "level).",
         ),
     ] = None,
+    keypoint_noise: Annotated[
+        float | None,
+        typer.Option(
+            "--keypoint-noise",
+            min=0.0,
+            help="With --cameras selfcalibrated: also give the fit a simulated detector's BODY_25 keypoints (the "
+            "exact fit's points, this Gaussian noise in pixels), as sesdf reconstruct --keypoints.",
+        ),
+    ] = None,
+    keypoint_weight: Annotated[
+        float | None,
+        typer.Option("--keypoint-weight", min=0.0, help="With --keypoint-noise: their term's weight (default 10)."),
+    ] = None,
 ) -> None:
     """Reconstruct every test subject; print ICON's Chamfer / P2S (cm) and normal error against the scan, the
     G_s columns of earlier tables, and the body fit alone as a row, per subject and mean."""
@@ -301,6 +314,8 @@ def eval_command(
             if initial_yaw_error is None
             else parse_numbers(initial_yaw_error, "--initial-yaw-error"),
             selfcalib=selfcalib,
+            keypoint_noise_px=keypoint_noise,
+            keypoint_weight=keypoint_weight,
         )
 
         def progress(r) -> None:

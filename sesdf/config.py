@@ -263,8 +263,16 @@ class EvalConfig:
     # drawn from eval.seed and the subject); [0, 0] starts at the true cameras.
     initial_yaw_error_deg: tuple[float, float] = (10.0, 12.0)
     selfcalib: str = "default"  # default | loose | quick (SELFCALIB_SETTINGS)
+    # selfcalibrated: also a simulated detector's BODY_25 keypoints (the exact fit's points projected by the true
+    # cameras plus this much Gaussian noise, pixels at the masks' size); negative: masks only.
+    keypoint_noise_px: float = -1.0
+    keypoint_weight: float = 10.0  # their term's weight (SelfCalibSettings.keypoint_weight; exact ones bear 100)
 
     def validate(self) -> tuple[str, str] | None:
+        if self.keypoint_noise_px >= 0 and (self.cameras != "selfcalibrated" or self.body_fit != "exact"):
+            return "keypoint_noise_px", "needs cameras = selfcalibrated and body_fit = exact (the exact fit's joints)"
+        if self.keypoint_weight < 0:
+            return "keypoint_weight", "must be >= 0"
         if self.normal_image_size < 16:
             return "normal_image_size", "must be at least 16 pixels"
         if self.cameras not in EVAL_CAMERAS:

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.api import InputError
+from datagen.api import BodyFit, InputError
 from sesdf.checkpoint import atomic_write_text
 from sesdf.config import EvalConfig, ReconstructConfig
 from sesdf.data import open_dataset, perturbed_fit_count
@@ -297,7 +297,7 @@ def evaluate(
         for group in groups:
             cams = [v.camera for v in group]
             if ecfg.cameras == "selfcalibrated":  # validated: fused, so one group
-                calib = _calibration(calibrations, shards, sid, group, body_v, rec.body_faces, ecfg, out_dir)
+                calib = _calibration(calibrations, shards, sid, group, rec, body_v, ecfg, out_dir)
                 cams = calib.cameras
             inputs = prepare_views([(v.rgb, v.mask, c) for v, c in zip(group, cams, strict=True)],
                                    cfg.model.image_size)  # fmt: skip
@@ -330,6 +330,8 @@ def evaluate(
         "cameras": ecfg.cameras,
         "initial_yaw_error_deg": list(ecfg.initial_yaw_error_deg),
         "selfcalib": ecfg.selfcalib,
+        "keypoint_noise_px": ecfg.keypoint_noise_px,
+        "keypoint_weight": ecfg.keypoint_weight,
         "normals": rcfg.normals,
         "icon_samples": ICON_SAMPLES,
         "normal_image_size": ecfg.normal_image_size,
@@ -344,8 +346,7 @@ def evaluate(
 
 
 def _calibration(
-    cache: dict | None, shards, sid: str, group, body_v: np.ndarray, body_f: np.ndarray, ecfg: EvalConfig,
-    out_dir,
+    cache: dict | None, shards, sid: str, group, rec, body_v: np.ndarray, ecfg: EvalConfig, out_dir
 ) -> GroupCalibration:  # fmt: skip
     """The group's cameras recovered from its masks (reused from `cache` when the same subject, views, body and
     settings were calibrated before: they do not depend on the model); written to OUT/cameras/SID.cameras.json."""
@@ -355,8 +356,10 @@ def _calibration(
     calib = cache.get(key) if cache is not None else None
     if calib is None:
         names = [f"{sid} view at yaw {v.yaw_deg:g}" for v in group]
-        calib = calibrate_group([v.mask for v in group], [v.camera for v in group], body_v, body_f, sid, ecfg,
-                                names)  # fmt: skip
+        fit = rec.body_model()  # the exact fit's joints, for simulated keypoints
+        skeleton = BodyFit(rec.body_vertices.astype(np.float64), rec.body_faces, fit["joints"], fit["model"])
+        calib = calibrate_group([v.mask for v in group], [v.camera for v in group], body_v, rec.body_faces, sid,
+                                ecfg, names, skeleton)  # fmt: skip
         if cache is not None:
             cache[key] = calib
     if out_dir is not None:

@@ -25,9 +25,11 @@ from datagen.api import (
     BodyFit,
     Camera,
     SelfCalibSettings,
+    keypoint_calibration,
     loose_clothing_settings,
     relative_yaw_errors,
     selfcalibrate,
+    simulated_detector,
 )
 from sesdf.config import EvalConfig
 
@@ -36,6 +38,7 @@ if TYPE_CHECKING:
 
 # The starting cameras' random stream: apart from the model rows' (yaws x 1000) and the body row's seeds.
 CALIB_SEED = 361_000
+KEYPOINT_SEED = 361_001  # the simulated detector's noise
 
 
 @dataclass(frozen=True)
@@ -81,12 +84,20 @@ def start_cameras(
 
 def calibrate_group(
     masks: list[np.ndarray], truth: list[Camera], body_vertices: np.ndarray, body_faces: np.ndarray,
-    subject: str, ecfg: EvalConfig, names: list[str] | None = None,
+    subject: str, ecfg: EvalConfig, names: list[str] | None = None, skeleton: BodyFit | None = None,
 ) -> GroupCalibration:  # fmt: skip
-    """Recover a group's cameras from its masks, started `ecfg.initial_yaw_error_deg` off the truth."""
+    """Recover a group's cameras from its masks, started `ecfg.initial_yaw_error_deg` off the truth; with
+    `ecfg.keypoint_noise_px` >= 0, also from a simulated detector's keypoints of `skeleton` (the exact fit with
+    its joints and model)."""
     start = start_cameras(truth, ecfg.initial_yaw_error_deg, subject, ecfg.seed)
     body = BodyFit(np.asarray(body_vertices, dtype=np.float64), body_faces, np.zeros((0, 3)), "mesh")
-    result = selfcalibrate(masks, start, body, selfcalib_settings(ecfg.selfcalib), names=names)
+    settings, keypoints = selfcalib_settings(ecfg.selfcalib), None
+    if ecfg.keypoint_noise_px >= 0:
+        rng = np.random.default_rng([ecfg.seed, KEYPOINT_SEED, zlib.crc32(subject.encode())])
+        detected = simulated_detector(skeleton, truth, ecfg.keypoint_noise_px, rng)
+        settings = replace(settings, keypoint_weight=ecfg.keypoint_weight)
+        body, settings, keypoints = keypoint_calibration(skeleton, detected, settings, subject)
+    result = selfcalibrate(masks, start, body, settings, names=names, keypoints=keypoints)
     pitch = max(abs(c.pitch_deg - t.pitch_deg) for c, t in zip(result.cameras, truth, strict=True))
     return GroupCalibration(
         result,
@@ -107,6 +118,8 @@ def calibration_key(shards: str, subject: str, yaws: list[float], ecfg: EvalConf
         ecfg.seed,
         ecfg.initial_yaw_error_deg,
         ecfg.selfcalib,
+        ecfg.keypoint_noise_px,
+        ecfg.keypoint_weight,
     )
 
 
@@ -126,9 +139,12 @@ def calibration_lines(named: list[tuple[str, GroupCalibration]], settings: dict)
     if not named:
         return []
     low, high = settings.get("initial_yaw_error_deg", (float("nan"),) * 2)
+    noise = settings.get("keypoint_noise_px", -1.0)
+    evidence = "masks" if noise < 0 else (f"masks and simulated BODY_25 keypoints ({noise:g} px noise, weight "
+                                          f"{settings.get('keypoint_weight'):g})")  # fmt: skip
     lines = [
         "",
-        f"Cameras self-calibrated from each subject's masks ({settings.get('selfcalib')} settings), every view "
+        f"Cameras self-calibrated from each subject's {evidence} ({settings.get('selfcalib')} settings), every view "
         f"started {low:g}-{high:g} deg off in yaw (random sign), pitch, target and scale at the truth; the "
         "reconstruction used the recovered cameras. Yaw error: worst view's yaw relative to the first view "
         "against the truth's; pitch error: worst |recovered - true|; degrees. IoU: mean silhouette IoU of the "

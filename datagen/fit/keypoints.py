@@ -6,8 +6,9 @@ found. Ours put pixel centres at half integers (docs/conventions.md), so u = x +
 
 A body fit gives a 3D point for each BODY_25 point it has (`body25_points`): the SMPL-X / SMPL skeleton joints of
 a parameter fit and smplx's own vertex keypoints (nose, eyes, ears, toes, heels: fixed vertices, so a mesh-only
-fit of SMPL-X's or SMPL's topology has these too); ANNY's joints (ANNY has no nose, ear or heel joint). Points a
-fit lacks, and points the detector did not find, take no part. A detector's joints are not a body model's (its
+fit of SMPL-X's or SMPL's topology has these too); ANNY's joints, and for the nose, ears and heels (which ANNY
+has no joint for) fixed vertices of its mesh, chosen as smplx's are. Points a fit lacks, and points the detector
+did not find, take no part. A detector's joints are not a body model's (its
 hips sit lower than SMPL's, for one); that bias is not modelled here.
 """
 
@@ -34,7 +35,11 @@ _SMPL_JOINTS = {"Neck": 12, "RShoulder": 17, "RElbow": 19, "RWrist": 21, "LShoul
 _SMPL_VERTICES = {"Nose": "nose", "REye": "reye", "LEye": "leye", "REar": "rear", "LEar": "lear",
                   "LBigToe": "LBigToe", "LSmallToe": "LSmallToe", "LHeel": "LHeel", "RBigToe": "RBigToe",
                   "RSmallToe": "RSmallToe", "RHeel": "RHeel"}
-_TOPOLOGIES = {10475: "smplx", 6890: "smplh"}
+# ANNY's (13,718 vertices) own, found on its rest mesh (y up, facing +z): the nose tip (the head's most forward
+# midline vertex, 4 cm below and in front of the eyes), the ears (the head's outermost vertices 1-2 cm below the
+# eyes, 9 cm behind them) and the heels (the rearmost sole vertex of each foot, 5-6 cm behind the ankle joint).
+ANNY_VERTICES = {"Nose": 297, "REar": 5423, "LEar": 12006, "LHeel": 12410, "RHeel": 5829}
+_TOPOLOGIES = {10475: "smplx", 6890: "smplh", 13718: "anny"}
 # ANNY (MakeHuman) joints; ".L" is the person's own left, as BODY_25's "L".
 ANNY_JOINTS = {"Neck": "neck01", "RShoulder": "shoulder01.R", "RElbow": "lowerarm01.R", "RWrist": "wrist.R",
                 "LShoulder": "shoulder01.L", "LElbow": "lowerarm01.L", "LWrist": "wrist.L", "MidHip": "root",
@@ -87,13 +92,29 @@ def body25_points(body: BodyFit) -> np.ndarray:
 
         for name, joint in ANNY_JOINTS.items():
             points[BODY25.index(name)] = body.joints[joint_index(joint)]
-    topology = _TOPOLOGIES.get(len(body.vertices)) if body.model in ("smplx", "smpl", "mesh") else None
-    if topology is not None:
+    topology = _TOPOLOGIES.get(len(body.vertices)) if body.model in ("smplx", "smpl", "anny", "mesh") else None
+    if topology == "anny" and body.model in ("anny", "mesh"):
+        for name, vertex in ANNY_VERTICES.items():
+            points[BODY25.index(name)] = body.vertices[vertex]
+    elif topology in ("smplx", "smplh") and body.model != "anny":
         from smplx.vertex_ids import vertex_ids
 
         for name, vertex in _SMPL_VERTICES.items():
             points[BODY25.index(name)] = body.vertices[vertex_ids[topology][vertex]]
     return points
+
+
+def simulated_detector(body: BodyFit, cameras, noise_px: float, rng: np.random.Generator) -> list[np.ndarray]:
+    """A detector's BODY_25 output, simulated for benchmarks and tests: per camera, the fit's points projected
+    (our pixel convention) plus Gaussian noise of `noise_px` pixels, confidence 1; points the fit lacks as not
+    found (0, 0, 0). A real detector also guesses points hidden by clothes, as this one does."""
+    points = body25_points(body)
+    found = np.isfinite(points[:, :1])
+    out = []
+    for camera in cameras:
+        uv = camera.project(np.nan_to_num(points))[0] + rng.normal(0.0, noise_px, (len(points), 2))
+        out.append(np.where(found, np.c_[uv, np.ones(len(points))], 0.0))
+    return out
 
 
 def joints_onto(fit: BodyFit, mesh: BodyFit, where: str | Path, tolerance: float = 0.01) -> BodyFit:

@@ -69,13 +69,15 @@ def test_anny_points_stand_where_a_person_facing_plus_z_has_them():
     mesh = anny_body(default_params())
     points = body25_points(BodyFit(mesh.vertices, mesh.faces, mesh.joints, "anny"))
     at = {name: points[i] for i, name in enumerate(BODY25)}
-    # ANNY has no nose, ear or heel joint: those take no part.
-    assert {n for n, p in at.items() if np.isnan(p[0])} == {"Nose", "REar", "LEar", "LHeel", "RHeel"}
+    assert np.isfinite(points).all()  # joints, and vertices for the nose, ears and heels ANNY has no joint for
     # The person's own left is +x (y up, facing +z), as BODY_25's L.
-    for side in ("Shoulder", "Elbow", "Wrist", "Hip", "Knee", "Ankle", "Eye", "BigToe"):
+    for side in ("Shoulder", "Elbow", "Wrist", "Hip", "Knee", "Ankle", "Eye", "Ear", "BigToe", "Heel"):
         assert at["L" + side][0] > at["R" + side][0] + 0.02, side
     assert at["LEye"][1] > at["Neck"][1] > at["MidHip"][1] > at["LKnee"][1] > at["LAnkle"][1]
-    assert at["LBigToe"][2] > at["LAnkle"][2] + 0.05  # toes point forward
+    assert at["LBigToe"][2] > at["LAnkle"][2] + 0.05 > at["LHeel"][2] + 0.08  # toes forward, heels behind
+    assert at["Nose"][2] > at["LEye"][2] + 0.02 > at["LEar"][2] + 0.07  # the nose in front, the ears behind
+    assert abs(at["Nose"][0]) < 0.01 and at["LEar"][1] < at["LEye"][1] < at["LEar"][1] + 0.03
+    assert at["LHeel"][1] < at["LAnkle"][1] - 0.03
 
 
 def test_a_mesh_of_smplx_topology_gives_its_vertex_keypoints_and_parameters_add_the_joints(tmp_path):
@@ -126,9 +128,9 @@ def test_keypoint_calibration_keeps_the_points_the_fit_has_and_refuses_none():
     detected = [np.c_[np.arange(50.0).reshape(25, 2), np.full(25, 0.7)] for _ in range(2)]
     fixed, settings, kps = keypoint_calibration(body, detected, SelfCalibSettings())
     have = np.flatnonzero(np.isfinite(body25_points(body)[:, 0]))
-    assert len(fixed.joints) == len(have) == 20 and settings.keypoint_joints == tuple(range(20))
+    assert len(fixed.joints) == len(have) == 25 and settings.keypoint_joints == tuple(range(25))
     assert np.array_equal(kps[1], detected[1][have]) and fixed.model == "mesh"  # fixed points: no re-posing
-    plain = BodyFit(mesh.vertices, mesh.faces, np.zeros((0, 3)), "mesh")
+    plain = BodyFit(mesh.vertices[:-1], mesh.faces[:-10], np.zeros((0, 3)), "mesh")  # no known topology
     with pytest.raises(InputError, match="has no BODY_25 keypoints"):
         keypoint_calibration(plain, detected, SelfCalibSettings())
     unseen = [np.zeros((25, 3)) for _ in range(2)]

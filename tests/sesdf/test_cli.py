@@ -141,8 +141,7 @@ def test_reconstruct_with_openpose_keypoints_recovers_cameras_the_masks_alone_mi
 ):
     from dataclasses import replace
 
-    from datagen.api import BodyFit, InputError, joints_from_params, read_mesh_geometry
-    from datagen.fit.keypoints import body25_points
+    from datagen.api import BodyFit, InputError, joints_from_params, read_mesh_geometry, simulated_detector
     from sesdf.reconstruct import read_cameras, reconstruct_files
     from sesdf.selfcalib_eval import selfcalib_settings
 
@@ -152,12 +151,11 @@ def test_reconstruct_with_openpose_keypoints_recovers_cameras_the_masks_alone_mi
     truth = read_cameras(files["cameras"][0], 2)
     params = synth_subjects / "synth_0001" / "body.npz"
     v, f = read_mesh_geometry(files["body"][0])
-    points = body25_points(joints_from_params(BodyFit(v, f, np.zeros((0, 3)), "mesh"), params, "anny"))
-    # What OpenPose writes for the true cameras: integer pixel centres, (0, 0, 0) where a point is not found.
+    fit = joints_from_params(BodyFit(v, f, np.zeros((0, 3)), "mesh"), params, "anny")
+    # What OpenPose writes for the true cameras: integer pixel centres (ours less half a pixel).
     keypoints = []
-    for k, camera in enumerate(truth):
-        uv, _ = camera.project(np.nan_to_num(points))
-        kp = np.where(np.isfinite(points[:, :1]), np.c_[uv - 0.5, np.full(25, 0.9)], 0.0)
+    for k, kp in enumerate(simulated_detector(fit, truth, 0.0, np.random.default_rng(0))):
+        kp[:, :2] -= 0.5
         keypoints.append(tmp_path / f"view{k}_keypoints.json")
         keypoints[-1].write_text(json.dumps({"people": [{"pose_keypoints_2d": kp.ravel().tolist()}]}))
 

@@ -112,3 +112,32 @@ def test_selfcalibrated_cameras_need_fused_views(fused_run):
                                  "--cameras", "selfcalibrated", "--mode", "single"])  # fmt: skip
     assert r.exit_code == 2 and "selfcalibrated needs mode = fused" in r.output
     assert "Traceback" not in r.output and len(r.output.strip().splitlines()) == 1
+
+
+def test_simulated_keypoints_bring_in_cameras_the_masks_alone_leave_off(tiny_shards, fused_run, tmp_path):
+    rec = ShardDataset(tiny_shards).subject("synth_0002")
+    truth = [rec.view(i).camera for i in nearest_views(rec.yaws_deg, YAWS)]
+    errors = {}
+    # Every view 30-32 degrees off (relative yaws up to 63); exact keypoints bear a strong weight.
+    for name, extra in (("masks", []), ("keypoints", ["--keypoint-noise", "0", "--keypoint-weight", "1000"])):
+        out = tmp_path / name
+        args = ["eval", "--ckpt", str(fused_run), "--shards", str(tiny_shards), "--subjects", "synth_0002",
+                "--mode", "fused", "--yaws", "0,90,180", "--resolution", "16", "--samples", "200",
+                "--cameras", "selfcalibrated", "--initial-yaw-error", "30,32",
+                "--out", str(out), *extra]  # fmt: skip
+        r = CliRunner().invoke(app, args)
+        assert r.exit_code == 0, r.output
+        from sesdf.reconstruct import read_cameras
+
+        found = read_cameras(out / "cameras" / "synth_0002.cameras.json", len(truth))
+        errors[name] = float(relative_yaw_errors(found, truth).max())
+        if extra:
+            assert "masks and simulated BODY_25 keypoints (0 px noise, weight 1000)" in (out / "eval.md").read_text()
+    assert errors["keypoints"] < 0.8 and errors["masks"] > 1.5, errors  # measured 0.33 and 2.31
+
+
+def test_simulated_keypoints_need_selfcalibrated_cameras_of_the_exact_fit(fused_run):
+    with pytest.raises(ConfigError, match="keypoint_noise_px.*needs cameras = selfcalibrated and body_fit = exact"):
+        eval_settings(fused_run, mode="fused", keypoint_noise_px=1.5)
+    with pytest.raises(ConfigError, match="keypoint_noise_px"):
+        eval_settings(fused_run, mode="fused", cameras="selfcalibrated", body_fit="perturbed", keypoint_noise_px=1.5)

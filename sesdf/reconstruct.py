@@ -27,6 +27,7 @@ from datagen.api import Camera, InputError, atomic_write_bytes, body_features, f
 from sesdf.augment import prepare_view
 from sesdf.checkpoint import checkpoint_config, load_checkpoint
 from sesdf.config import ReconstructConfig, SesdfConfig
+from sesdf.framing import framed_to_keypoints, framed_to_masks
 from sesdf.model import SeSDFNet
 from sesdf.occlusion import view_gaps
 
@@ -467,12 +468,13 @@ def reconstruct_files(
         cams = read_cameras(cameras, len(rgbs))
     else:
         height = float(body_v[:, 1].max() - body_v[:, 1].min())
-        cams = default_cameras(len(rgbs), w, h, height, yaws=initial_yaws)
+        cams = framed_to_masks(default_cameras(len(rgbs), w, h, height, yaws=initial_yaws), alphas, body_v)
         if self_calibrate:
             settings, kps = calibration or SelfCalibSettings(), None
             if keypoints:
                 detected = [read_openpose(k, (w, h)) for k in keypoints]
                 body_fit, settings, kps = keypoint_calibration(body_fit, detected, settings, body_params or body)
+                cams = framed_to_keypoints(cams, body_fit.joints, kps)
             found = selfcalibrate(alphas, cams, body_fit, settings, names=[str(m) for m in masks], keypoints=kps)
             cams = found.cameras
             written = Path(out).with_name(Path(out).stem + ".cameras.json")

@@ -150,7 +150,8 @@ def joints_from_params(mesh: BodyFit, params: str | Path, model: str | None, mod
 
 def keypoint_calibration(body: BodyFit, keypoints: list[np.ndarray], settings, where: str | Path = "body fit"):
     """What `selfcalibrate` takes for BODY_25 `keypoints` (one (25, 3) array per view): a body whose joints are
-    the BODY_25 points it has, the settings naming them, and each view's keypoints for those points.
+    the BODY_25 points it has (its pelvis the mid-hip), the settings naming them, and each view's keypoints for
+    those points.
 
     Returns (body, settings, keypoints). Raises when the fit has none of the points or the views found none."""
     points = body25_points(body)
@@ -162,5 +163,7 @@ def keypoint_calibration(body: BodyFit, keypoints: list[np.ndarray], settings, w
     if sum(int(np.count_nonzero(kp[:, 2] > 0)) for kp in seen) == 0:
         raise InputError("no view's keypoints include a point the body fit has "
                          f"({', '.join(BODY25[i] for i in have)})", where)  # fmt: skip
-    fixed = replace(body, joints=points[have], model="mesh", params={}, pelvis_index=None)
+    mid_hip = np.flatnonzero(have == BODY25.index("MidHip"))
+    fixed = replace(body, joints=points[have], model="mesh", params={},
+                    pelvis_index=int(mid_hip[0]) if len(mid_hip) else None)  # fmt: skip
     return fixed, replace(settings, keypoint_joints=tuple(range(len(have)))), seen

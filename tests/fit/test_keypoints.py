@@ -130,6 +130,7 @@ def test_keypoint_calibration_keeps_the_points_the_fit_has_and_refuses_none():
     have = np.flatnonzero(np.isfinite(body25_points(body)[:, 0]))
     assert len(fixed.joints) == len(have) == 25 and settings.keypoint_joints == tuple(range(25))
     assert np.array_equal(kps[1], detected[1][have]) and fixed.model == "mesh"  # fixed points: no re-posing
+    assert np.array_equal(fixed.pelvis, body25_points(body)[BODY25.index("MidHip")])
     plain = BodyFit(mesh.vertices[:-1], mesh.faces[:-10], np.zeros((0, 3)), "mesh")  # no known topology
     with pytest.raises(InputError, match="has no BODY_25 keypoints"):
         keypoint_calibration(plain, detected, SelfCalibSettings())

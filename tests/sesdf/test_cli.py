@@ -180,7 +180,7 @@ def test_reconstruct_with_openpose_keypoints_recovers_cameras_the_masks_alone_mi
     except InputError as e:
         assert "no surface" in str(e)
     masks_alone = relative_error(tmp_path / "masks.cameras.json")
-    assert with_keypoints < 1.5 and masks_alone > 5.0, (with_keypoints, masks_alone)  # measured 0.60, 15.8
+    assert with_keypoints < 1.5 and masks_alone > 5.0, (with_keypoints, masks_alone)  # measured 0.22, 16.1
     # Keypoints are for self-calibration only; a count that does not match the images is named.
     r = sesdf(*args, "--cameras", str(files["cameras"][0]))
     assert r.returncode == 2 and "need self-calibration" in r.stderr

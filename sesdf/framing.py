@@ -6,7 +6,7 @@ keypoints whatever the yaw guesses are. Across the image the views are taken as 
 PIFu's and ICON's crops centre the person): the loose settings' first stage turns the cameras alone, so any
 sideways start error turns into yaw. Measured on the loose held-out subjects from guesses 10-12 deg off
 (scripts/bench_reconstruct_files.py, docs/benchmarks.md "Alignment"): with datagen's framing (3-4% off in scale)
-the worst view ended 3.95 deg off, framed here 0.74; centring sideways as well, on the detected mid-hip (1.5 px
+the worst view ended 3.95 deg off, framed here 0.87; centring sideways as well, on the detected mid-hip (1.5 px
 noise) or on the masks' boxes, 7.7 and 14.9.
 """
 

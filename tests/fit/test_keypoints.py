@@ -137,3 +137,22 @@ def test_keypoint_calibration_keeps_the_points_the_fit_has_and_refuses_none():
     unseen = [np.zeros((25, 3)) for _ in range(2)]
     with pytest.raises(InputError, match="no view's keypoints include a point the body fit has"):
         keypoint_calibration(body, unseen, SelfCalibSettings())
+
+
+def test_a_self_intersecting_fit_with_its_mesh_in_centimetres_gives_the_loaders_joints(tmp_path):
+    """`datagen synth --defects seams,normals,self_intersecting`: the ANNY fit's parameters beside its mesh, the
+    mesh re-exported in centimetres as fitting tools do; the joints land where the subject loader puts them."""
+    import trimesh
+
+    from datagen.subjects.load import load_subject
+    from datagen.synth.generate import SynthOptions, synthesize_dataset
+
+    options = SynthOptions(texture_size=64, edge_length=0.05, defects=("normals", "seams", "self_intersecting"))
+    folder = synthesize_dataset(tmp_path / "data", 1, 0, options)[0]
+    loaded = load_subject(folder).body  # the source frame: metres, y up
+    mesh = trimesh.load(folder / "body.ply", process=False)
+    in_cm = BodyFit(np.asarray(mesh.vertices) * 100, np.asarray(mesh.faces), np.zeros((0, 3)), "mesh")
+    found = joints_from_params(in_cm, folder / "body.npz", "anny")
+    assert np.allclose(found.joints, loaded.joints * 100, atol=0.05)  # half a millimetre
+    points = body25_points(found)
+    assert np.isfinite(points).all() and np.ptp(points[:, 1]) > 100  # centimetres: the eyes-to-heels span

@@ -8,7 +8,8 @@
   `vertex_normals`; meshes: `read_mesh_geometry`, `read_mesh_with_normals`; body fits: `BodyFit`.
 - Self-calibration of cameras and body fit from views: `SelfCalibSettings`, `SelfCalibResult`,
   `loose_clothing_settings`, `selfcalibrate`, `relative_yaw_errors`, `write_cameras`; with detector keypoints:
-  `read_openpose`, `BODY25`, `body25_points`, `keypoint_calibration`, `joints_from_params`, `simulated_detector`.
+  `read_openpose`, `BODY25`, `body25_points`, `keypoint_calibration`, `joints_from_params`, `simulated_detector`,
+  `write_openpose`.
 - Crash-safe outputs: `atomic_file`, `atomic_write_bytes`, `check_output_folder`; `progress_bar`.
 - Configs: `parse_dataclass`, `read_toml`; errors: `DatagenError`, `InputError`, `ConfigError`, `OutputError`.
 - Command lines: `fail`, `run_app`, `version_option`, `parse_numbers` (one error line, one --version).
@@ -38,6 +39,7 @@ if TYPE_CHECKING:  # imported on first use (see __getattr__)
         keypoint_calibration,
         read_openpose,
         simulated_detector,
+        write_openpose,
     )
     from datagen.fit.selfcalib import (
         SelfCalibResult,
@@ -79,6 +81,7 @@ _LAZY = {
     "simulated_detector": "datagen.fit.keypoints",
     "vertex_normals": "datagen.subjects.normals",
     "write_cameras": "datagen.fit.selfcalib",
+    "write_openpose": "datagen.fit.keypoints",
 }
 
 __all__ = [
@@ -121,6 +124,7 @@ __all__ = [
     "version_option",
     "vertex_normals",
     "write_cameras",
+    "write_openpose",
 ]
 
 

@@ -23,7 +23,6 @@ Timings on a shared machine are noisy: the load average is printed with them. Th
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import tempfile
@@ -45,6 +44,7 @@ from datagen.fit.keypoints import (  # noqa: E402
     keypoint_calibration,
     read_openpose,
     simulated_detector,
+    write_openpose,
 )
 from datagen.fit.selfcalib import (  # noqa: E402
     SelfCalibSettings,
@@ -154,12 +154,8 @@ def simulated_keypoints(
 def openpose_keypoints(body, truth: list[Camera], settings: SelfCalibSettings, rng, noise_px: float, folder: Path):
     """The "openpose" set: detector files for the true cameras (`noise_px` Gaussian pixel noise, confidence 1)
     taken through sesdf reconstruct's path. Returns the body, settings and keypoints for selfcalibrate."""
-    detected = []
-    for k, found in enumerate(simulated_detector(body, truth, noise_px, rng)):
-        found[found[:, 2] > 0, :2] -= 0.5  # OpenPose's integer pixel centres
-        path = folder / f"view{k}_keypoints.json"
-        path.write_text(json.dumps({"people": [{"pose_keypoints_2d": found.ravel().tolist()}]}))
-        detected.append(read_openpose(path))
+    detected = [read_openpose(write_openpose(folder / f"view{k}_keypoints.json", found))
+                for k, found in enumerate(simulated_detector(body, truth, noise_px, rng))]  # fmt: skip
     return keypoint_calibration(body, detected, settings, folder)
 
 

@@ -19,7 +19,6 @@ The last line holds the figures.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -35,7 +34,8 @@ from PIL import Image
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from datagen.api import BodyFit, relative_yaw_errors, simulated_detector  # noqa: E402
+from datagen.api import BodyFit, relative_yaw_errors, simulated_detector, write_openpose  # noqa: E402
+from sesdf.config import SELFCALIB_SETTINGS  # noqa: E402
 from sesdf.data import open_dataset  # noqa: E402
 from sesdf.export import export_views  # noqa: E402
 from sesdf.reconstruct import read_cameras  # noqa: E402
@@ -64,10 +64,8 @@ def run_subject(args, ds, sid: str, folder: Path) -> dict:
         skeleton = BodyFit(rec.body_vertices.astype(np.float64), rec.body_faces, fit["joints"], fit["model"])
         detected = simulated_detector(skeleton, truth, args.keypoint_noise, rng)
         for k, kp in enumerate(detected):
-            kp[kp[:, 2] > 0, :2] += border - 0.5  # the padded image's pixels; OpenPose's integer pixel centres
-            path = folder / f"view{k}_keypoints.json"
-            path.write_text(json.dumps({"people": [{"pose_keypoints_2d": kp.ravel().tolist()}]}))
-            cmd += ["--keypoints", str(path)]
+            kp[kp[:, 2] > 0, :2] += border  # the padded image's pixels
+            cmd += ["--keypoints", str(write_openpose(folder / f"view{k}_keypoints.json", kp))]
         params = folder / "fit.npz"
         np.savez(params, **fit["params"])
         cmd += ["--body-params", str(params), "--body-model", fit["model"]]
@@ -100,7 +98,7 @@ def main() -> None:
     ap.add_argument("--subjects", default=None, help="comma-separated ids (default: all)")
     ap.add_argument("--yaws", default="0,90,225", help="the views (the issue's real suit scan: 0,90,225)")
     ap.add_argument("--initial-yaw-error", default="10,12", help="LOW,HIGH degrees each guess is off")
-    ap.add_argument("--selfcalib", default="loose", choices=("default", "loose", "quick"))
+    ap.add_argument("--selfcalib", default="loose", choices=SELFCALIB_SETTINGS)
     ap.add_argument("--keypoint-noise", type=float, default=None, metavar="PX",
                     help="give simulated BODY_25 files with this pixel noise (default: masks only)")  # fmt: skip
     ap.add_argument("--pad", type=float, default=0.0, metavar="F",

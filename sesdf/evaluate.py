@@ -356,8 +356,10 @@ def _calibration(
     calib = cache.get(key) if cache is not None else None
     if calib is None:
         names = [f"{sid} view at yaw {v.yaw_deg:g}" for v in group]
-        fit = rec.body_model()  # the exact fit's joints, for simulated keypoints
-        skeleton = BodyFit(rec.body_vertices.astype(np.float64), rec.body_faces, fit["joints"], fit["model"])
+        skeleton = None
+        if ecfg.keypoint_noise_px >= 0:  # the exact fit's joints, for simulated keypoints
+            fit = rec.body_model()
+            skeleton = BodyFit(rec.body_vertices.astype(np.float64), rec.body_faces, fit["joints"], fit["model"])
         calib = calibrate_group([v.mask for v in group], [v.camera for v in group], body_v, rec.body_faces, sid,
                                 ecfg, names, skeleton)  # fmt: skip
         if cache is not None:

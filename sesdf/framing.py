@@ -20,12 +20,13 @@ from datagen.api import Camera
 
 
 def _raised(camera: Camera, zoom: float, from_v: float, to_v: float) -> Camera:
-    """`camera` zoomed in by `zoom`, then its target moved up or down so that image row `from_v` (in the zoomed
-    image) shows at `to_v`."""
+    """`camera` zoomed in by `zoom` (about the image centre), then its target moved up or down so that what
+    `camera` showed at image row `from_v` shows at `to_v`."""
     scaled = replace(camera, half_height=camera.half_height / zoom)
+    zoomed_v = camera.height / 2 + (from_v - camera.height / 2) * zoom
     metres_per_pixel = 2 * scaled.half_height / scaled.height
     up = np.asarray(scaled.world_to_camera()[1, :3])  # the camera's up axis in the world
-    return replace(scaled, target=tuple(np.asarray(scaled.target) + (to_v - from_v) * metres_per_pixel * up))
+    return replace(scaled, target=tuple(np.asarray(scaled.target) + (to_v - zoomed_v) * metres_per_pixel * up))
 
 
 def framed_to_masks(cameras: list[Camera], masks: list[np.ndarray], body_vertices: np.ndarray) -> list[Camera]:
@@ -39,8 +40,7 @@ def framed_to_masks(cameras: list[Camera], masks: list[np.ndarray], body_vertice
         v = camera.project(body_vertices)[0][:, 1]
         spans.append(((rows[0] + rows[-1] + 1.0) / 2, rows[-1] + 1.0 - rows[0], (v.min() + v.max()) / 2, np.ptp(v)))
     zoom = float(np.median([mask_h / body_h for _, mask_h, _, body_h in spans]))
-    return [_raised(c, zoom, h / 2 + (body_mid - h / 2) * zoom, mask_mid)
-            for c, (mask_mid, _, body_mid, _), h in zip(cameras, spans, [c.height for c in cameras], strict=True)]  # fmt: skip
+    return [_raised(c, zoom, body_mid, mask_mid) for c, (mask_mid, _, body_mid, _) in zip(cameras, spans, strict=True)]
 
 
 def framed_to_keypoints(cameras: list[Camera], points: np.ndarray, keypoints: list[np.ndarray]) -> list[Camera]:
@@ -62,6 +62,5 @@ def framed_to_keypoints(cameras: list[Camera], points: np.ndarray, keypoints: li
             continue
         w = kp[seen, 2] / kp[seen, 2].sum()
         v = camera.project(points[seen])[0][:, 1]
-        centre = camera.height / 2
-        framed.append(_raised(camera, zoom, centre + (w @ v - centre) * zoom, float(w @ kp[seen, 1])))
+        framed.append(_raised(camera, zoom, float(w @ v), float(w @ kp[seen, 1])))
     return framed

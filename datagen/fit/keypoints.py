@@ -81,6 +81,15 @@ def read_openpose(path: str | Path, size: tuple[int, int] | None = None) -> np.n
     return person
 
 
+def write_openpose(path: str | Path, keypoints: np.ndarray) -> Path:
+    """One person's (25, 3) keypoints in our pixel convention as OpenPose writes them (read_openpose's inverse):
+    integer pixel centres, (0, 0, 0) for a point not found. For simulated detectors and tests."""
+    person = np.where(keypoints[:, 2:] > 0, keypoints - [0.5, 0.5, 0.0], 0.0)
+    path = Path(path)
+    path.write_text(json.dumps({"people": [{"pose_keypoints_2d": person.ravel().tolist()}]}))
+    return path
+
+
 def body25_points(body: BodyFit) -> np.ndarray:
     """(25, 3) the fit's point for each BODY_25 keypoint, in the fit's frame; NaN rows where it has none."""
     points = np.full((len(BODY25), 3), np.nan)
@@ -138,13 +147,12 @@ def joints_onto(fit: BodyFit, mesh: BodyFit, where: str | Path, tolerance: float
 def joints_from_params(mesh: BodyFit, params: str | Path, model: str | None, model_file=None) -> BodyFit:
     """`mesh` (a mesh-only fit) with the joints of the same fit's `model` parameter file (`model_file`: the
     SMPL-X / SMPL model, default $DATAGEN_SMPLX_MODEL)."""
-    import os
-
     from datagen.subjects.generic import body_from_params
+    from datagen.subjects.prepare import SubjectOptions
 
     if model is None:
         raise InputError("a body parameter file needs its body model named (anny, smplx or smpl)", params)
-    model_file = model_file or os.environ.get("DATAGEN_SMPLX_MODEL") or None
+    model_file = SubjectOptions.create(smplx_model=model_file).model_file()  # the option, else the environment
     return joints_onto(body_from_params(model, Path(params), model_file), mesh, params)
 
 

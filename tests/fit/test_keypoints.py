@@ -156,3 +156,14 @@ def test_a_self_intersecting_fit_with_its_mesh_in_centimetres_gives_the_loaders_
     assert np.allclose(found.joints, loaded.joints * 100, atol=0.05)  # half a millimetre
     points = body25_points(found)
     assert np.isfinite(points).all() and np.ptp(points[:, 1]) > 100  # centimetres: the eyes-to-heels span
+
+
+def test_write_openpose_is_the_readers_inverse(tmp_path):
+    from datagen.fit.keypoints import write_openpose
+
+    kp = np.c_[np.arange(50.0).reshape(25, 2) + 10.25, np.full(25, 0.7)]
+    kp[3] = 0.0  # not found
+    path = write_openpose(tmp_path / "k.json", kp)
+    raw = json.loads(path.read_text())["people"][0]["pose_keypoints_2d"]
+    assert raw[:3] == [9.75, 10.75, 0.7] and raw[9:12] == [0.0, 0.0, 0.0]  # OpenPose's integer pixel centres
+    assert np.allclose(read_openpose(path, (128, 128)), kp)

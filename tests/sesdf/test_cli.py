@@ -141,7 +141,15 @@ def test_reconstruct_with_openpose_keypoints_recovers_cameras_the_masks_alone_mi
 ):
     from dataclasses import replace
 
-    from datagen.api import BodyFit, InputError, joints_from_params, read_mesh_geometry, simulated_detector
+    from datagen.api import (
+        BodyFit,
+        InputError,
+        joints_from_params,
+        read_mesh_geometry,
+        relative_yaw_errors,
+        simulated_detector,
+        write_openpose,
+    )
     from sesdf.reconstruct import read_cameras, reconstruct_files
     from sesdf.selfcalib_eval import selfcalib_settings
 
@@ -152,17 +160,12 @@ def test_reconstruct_with_openpose_keypoints_recovers_cameras_the_masks_alone_mi
     params = synth_subjects / "synth_0001" / "body.npz"
     v, f = read_mesh_geometry(files["body"][0])
     fit = joints_from_params(BodyFit(v, f, np.zeros((0, 3)), "mesh"), params, "anny")
-    # What OpenPose writes for the true cameras: integer pixel centres (ours less half a pixel).
-    keypoints = []
-    for k, kp in enumerate(simulated_detector(fit, truth, 0.0, np.random.default_rng(0))):
-        kp[:, :2] -= 0.5
-        keypoints.append(tmp_path / f"view{k}_keypoints.json")
-        keypoints[-1].write_text(json.dumps({"people": [{"pose_keypoints_2d": kp.ravel().tolist()}]}))
+    # What OpenPose writes for the true cameras.
+    keypoints = [write_openpose(tmp_path / f"view{k}_keypoints.json", kp)
+                 for k, kp in enumerate(simulated_detector(fit, truth, 0.0, np.random.default_rng(0)))]  # fmt: skip
 
     def relative_error(path):
-        found = read_cameras(path, 2)
-        turned = (found[1].yaw_deg - found[0].yaw_deg) - (truth[1].yaw_deg - truth[0].yaw_deg)
-        return abs((turned + 180.0) % 360.0 - 180.0)
+        return float(relative_yaw_errors(read_cameras(path, 2), truth).max())
 
     start = ["--initial-yaws", "14,78"]  # relative yaw 26 degrees off
     args = ["reconstruct", "--ckpt", str(run), "--body", str(files["body"][0]), "--out", str(tmp_path / "kp.ply"),

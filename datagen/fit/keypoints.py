@@ -101,11 +101,11 @@ def body25_points(body: BodyFit) -> np.ndarray:
 
         for name, joint in ANNY_JOINTS.items():
             points[BODY25.index(name)] = body.joints[joint_index(joint)]
-    topology = _TOPOLOGIES.get(len(body.vertices)) if body.model in ("smplx", "smpl", "anny", "mesh") else None
+    topology = _TOPOLOGIES.get(len(body.vertices))  # a fit of another model with the same count is not this one
     if topology == "anny" and body.model in ("anny", "mesh"):
         for name, vertex in ANNY_VERTICES.items():
             points[BODY25.index(name)] = body.vertices[vertex]
-    elif topology in ("smplx", "smplh") and body.model != "anny":
+    elif topology in ("smplx", "smplh") and body.model in ("smplx", "smpl", "mesh"):
         from smplx.vertex_ids import vertex_ids
 
         for name, vertex in _SMPL_VERTICES.items():

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from datagen.core.atomic import atomic_write_bytes
 from datagen.core.errors import InputError
 from datagen.subjects.record import BodyFit
 
@@ -86,7 +87,7 @@ def write_openpose(path: str | Path, keypoints: np.ndarray) -> Path:
     integer pixel centres, (0, 0, 0) for a point not found. For simulated detectors and tests."""
     person = np.where(keypoints[:, 2:] > 0, keypoints - [0.5, 0.5, 0.0], 0.0)
     path = Path(path)
-    path.write_text(json.dumps({"people": [{"pose_keypoints_2d": person.ravel().tolist()}]}))
+    atomic_write_bytes(path, json.dumps({"people": [{"pose_keypoints_2d": person.ravel().tolist()}]}).encode())
     return path
 
 

@@ -5,7 +5,9 @@
   `TorchShardMapDataset`, `collate_records` (docs/loading.md).
 - The camera convention: `Camera`, `framing_half_height` (docs/conventions.md).
 - Body features and surface sampling: `body_features`, `sample_surface`, `face_areas_and_normals`,
-  `vertex_normals`; meshes: `read_mesh_geometry`, `read_mesh_with_normals`; body fits: `BodyFit`.
+  `vertex_normals`; meshes: `read_mesh_geometry`, `read_mesh_with_normals`; body fits: `BodyFit`, a lone fit's
+  units, up axis and move into the canonical frame: `body_mesh_frame` (a person's height: `PLAUSIBLE_HEIGHT_M`);
+  4x4 similarities: `apply_transform`, `invert_similarity`, `rotate_normals`.
 - Self-calibration of cameras and body fit from views: `SelfCalibSettings`, `SelfCalibResult`,
   `loose_clothing_settings`, `selfcalibrate`, `relative_yaw_errors`, `write_cameras`; with detector keypoints:
   `read_openpose`, `BODY25`, `body25_points`, `keypoint_calibration`, `joints_from_params`, `simulated_detector`,
@@ -53,11 +55,16 @@ if TYPE_CHECKING:  # imported on first use (see __getattr__)
     from datagen.sample.surface import face_areas_and_normals, sample_surface
     from datagen.shards.reader import ShardDataset
     from datagen.shards.torch_dataset import TorchShardDataset, TorchShardMapDataset, collate_records
+    from datagen.subjects.canonical import PLAUSIBLE_HEIGHT_M, body_mesh_frame
     from datagen.subjects.meshio import read_mesh_geometry, read_mesh_with_normals
     from datagen.subjects.normals import vertex_normals
-    from datagen.subjects.record import BodyFit
+    from datagen.subjects.record import BodyFit, apply_transform, invert_similarity, rotate_normals
 
 _LAZY = {
+    "PLAUSIBLE_HEIGHT_M": "datagen.subjects.canonical",
+    "apply_transform": "datagen.subjects.record",
+    "invert_similarity": "datagen.subjects.record",
+    "rotate_normals": "datagen.subjects.record",
     "BODY25": "datagen.fit.keypoints",
     "BodyFit": "datagen.subjects.record",
     "SelfCalibResult": "datagen.fit.selfcalib",
@@ -67,6 +74,7 @@ _LAZY = {
     "TorchShardMapDataset": "datagen.shards.torch_dataset",
     "collate_records": "datagen.shards.torch_dataset",
     "body25_points": "datagen.fit.keypoints",
+    "body_mesh_frame": "datagen.subjects.canonical",
     "body_features": "datagen.sample.body_features",
     "face_areas_and_normals": "datagen.sample.surface",
     "joints_from_params": "datagen.fit.keypoints",
@@ -92,20 +100,24 @@ __all__ = [
     "DatagenError",
     "InputError",
     "OutputError",
+    "PLAUSIBLE_HEIGHT_M",
     "SelfCalibResult",
     "SelfCalibSettings",
     "ShardDataset",
     "TorchShardDataset",
     "TorchShardMapDataset",
+    "apply_transform",
     "atomic_file",
     "atomic_write_bytes",
     "body25_points",
     "body_features",
+    "body_mesh_frame",
     "check_output_folder",
     "collate_records",
     "face_areas_and_normals",
     "fail",
     "framing_half_height",
+    "invert_similarity",
     "joints_from_params",
     "keypoint_calibration",
     "loose_clothing_settings",
@@ -117,6 +129,7 @@ __all__ = [
     "read_openpose",
     "read_toml",
     "relative_yaw_errors",
+    "rotate_normals",
     "run_app",
     "sample_surface",
     "selfcalibrate",

@@ -118,7 +118,12 @@ def reconstruct_command(
     images: Annotated[list[Path], typer.Option("--images", help="Input image; repeat once per view.")],
     masks: Annotated[list[Path], typer.Option("--masks", help="Mask per image (white = subject); repeat.")],
     body: Annotated[
-        Path, typer.Option("--body", help="Body-model fit mesh (OBJ/PLY) in the cameras' frame.")
+        Path,
+        typer.Option(
+            "--body",
+            help="Body-model fit mesh (OBJ/PLY), facing +z (z-up files: -y). Without --cameras any units, up "
+            "axis and place (see --units, --up); the mesh is written in its frame. With --cameras: in theirs.",
+        ),
     ],
     out: Annotated[Path, typer.Option("--out", help="Output mesh (.obj or .ply).")],
     cameras: Annotated[
@@ -182,6 +187,14 @@ def reconstruct_command(
             "| quick (one 64 px level).",
         ),
     ] = "default",
+    units: Annotated[
+        Literal["m", "cm", "mm"] | None,
+        typer.Option("--units", help="Without --cameras: --body's units (default: guessed from its height)."),
+    ] = None,
+    up: Annotated[
+        Literal["y", "z"] | None,
+        typer.Option("--up", help="Without --cameras: --body's up axis (default: the longer of y and z)."),
+    ] = None,
     keypoint_weight: Annotated[
         float | None,
         typer.Option(
@@ -206,6 +219,7 @@ def reconstruct_command(
         path, nv, nf, cams = reconstruct_files(
             ckpt, images, masks, body, out, cameras, resolution, yaws, self_calibrate, calibration,
             keypoints=keypoints, body_params=body_params, body_model=body_model, smplx_model=smplx_model,
+            units=units, up=up,
         )  # fmt: skip
     except DatagenError as e:
         fail(str(e))
@@ -291,6 +305,14 @@ def eval_command(
             help="With --cameras selfcalibrated: also give the fit a simulated detector's BODY_25 keypoints (the "
             "exact fit's points, this Gaussian noise in pixels), as sesdf reconstruct --keypoints.",
         ),
+    ] = None,
+    units: Annotated[
+        Literal["m", "cm", "mm"] | None,
+        typer.Option("--units", help="Without --cameras: --body's units (default: guessed from its height)."),
+    ] = None,
+    up: Annotated[
+        Literal["y", "z"] | None,
+        typer.Option("--up", help="Without --cameras: --body's up axis (default: the longer of y and z)."),
     ] = None,
     keypoint_weight: Annotated[
         float | None,

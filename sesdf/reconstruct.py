@@ -32,7 +32,7 @@ from sesdf.model import SeSDFNet
 from sesdf.occlusion import view_gaps
 
 if TYPE_CHECKING:
-    from datagen.api import SelfCalibSettings
+    from datagen.api import BodyFit, SelfCalibSettings
 
 
 @dataclass(frozen=True)
@@ -372,6 +372,43 @@ def read_cameras(path: str | Path, count: int) -> list[Camera]:
     return cameras
 
 
+def read_cameras_frame(path: str | Path) -> np.ndarray | None:
+    """The 4x4 `source_to_frame` a cameras file records (the move of the body file into the cameras' frame that
+    `sesdf reconstruct` made), or None when it records none (`sesdf export`'s: the body is already there)."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise InputError(f"cannot be read as a cameras file: {e}", path) from None
+    matrix = data.get("source_to_frame") if isinstance(data, dict) else None
+    if matrix is None:
+        return None
+    matrix = np.asarray(matrix, dtype=np.float64)
+    if matrix.shape != (4, 4) or not np.isfinite(matrix).all():
+        raise InputError(f"source_to_frame must be a finite 4x4 matrix, not shape {matrix.shape}", path)
+    return matrix
+
+
+def body_to_model_frame(
+    path: str | Path, body: BodyFit, cameras: str | Path | None, units: str | None, up: str | None
+) -> np.ndarray:
+    """The 4x4 that takes the body file's coordinates to those the model and the cameras work in (see
+    `reconstruct_files`). InputError naming the file when the body cannot stand there."""
+    from datagen.api import PLAUSIBLE_HEIGHT_M, apply_transform, body_mesh_frame
+
+    if cameras is None:
+        return body_mesh_frame(body.vertices, path, units, up, centre=body.pelvis)[1]
+    if units is not None or up is not None:
+        raise InputError("--units and --up place the body for uncalibrated views; with --cameras the body is in "
+                         "the cameras' frame", cameras)  # fmt: skip
+    to_frame = read_cameras_frame(cameras)
+    to_frame = np.eye(4) if to_frame is None else to_frame
+    height = float(np.ptp(apply_transform(to_frame, body.vertices)[:, 1]))
+    if not PLAUSIBLE_HEIGHT_M[0] <= height <= PLAUSIBLE_HEIGHT_M[1]:
+        raise InputError(f"is {height:.4g} units tall along y in the frame of the cameras of {cameras} (metres, y "
+                         "up), not a person: give the body those cameras were found for", path)  # fmt: skip
+    return to_frame
+
+
 def default_cameras(
     count: int,
     width: int,
@@ -419,6 +456,8 @@ def reconstruct_files(
     body_params: Path | None = None,
     body_model: str | None = None,
     smplx_model: Path | None = None,
+    units: str | None = None,
+    up: str | None = None,
 ) -> tuple[Path, int, int, Path | None]:
     """The `sesdf reconstruct` command: returns the mesh path, its vertex and face counts, and the cameras
     file that self-calibration wrote (None when `cameras` were given or `self_calibrate` is off).
@@ -429,14 +468,23 @@ def reconstruct_files(
     `keypoints`: one OpenPose BODY_25 JSON file per image, which pin the cameras where loose clothes leave the
     masks ambiguous; their points come from the body mesh (SMPL-X / SMPL topology: nose, eyes, ears, toes, heels)
     and from `body_params` (the same fit's `body_model` parameters, SMPL-X / SMPL evaluated with `smplx_model`:
-    the skeleton joints)."""
+    the skeleton joints).
+
+    The body may come in any units and up axis (`units` / `up`, else guessed as a scan's) and anywhere: without
+    `cameras` it is moved into the model's frame (metres, y up, centred; `body_mesh_frame`), the cameras are found
+    there and their file records that move (`source_to_frame`), and the mesh is written back in the body's own
+    frame. With `cameras`, the body is taken into the frame the cameras file records (none: the body's own, which
+    must then be metres, y up)."""
     from datagen.api import (
         BodyFit,
         SelfCalibSettings,
+        apply_transform,
+        invert_similarity,
         joints_from_params,
         keypoint_calibration,
         read_mesh_geometry,
         read_openpose,
+        rotate_normals,
         selfcalibrate,
         write_cameras,
     )
@@ -457,6 +505,9 @@ def reconstruct_files(
     body_fit = BodyFit(body_v, body_f, np.zeros((0, 3)), "mesh")
     if body_params is not None:
         body_fit = joints_from_params(body_fit, body_params, body_model, smplx_model)
+    to_frame = body_to_model_frame(body, body_fit, cameras, units, up)
+    body_fit = body_fit.transformed(to_frame)
+    body_v = body_fit.vertices
     rgbs = [read_image(p, mask=False) for p in images]
     alphas = [read_image(p, mask=True) for p in masks]
     for rgb, alpha, p in zip(rgbs, alphas, masks, strict=True):
@@ -478,7 +529,7 @@ def reconstruct_files(
             found = selfcalibrate(alphas, cams, body_fit, settings, names=[str(m) for m in masks], keypoints=kps)
             cams = found.cameras
             written = Path(out).with_name(Path(out).stem + ".cameras.json")
-            write_cameras(written, found)
+            write_cameras(written, found, source_to_frame=to_frame)
     views = prepare_views(
         [(r, m, c) for r, m, c in zip(rgbs, alphas, cams, strict=True)], cfg.model.image_size
     )
@@ -489,7 +540,9 @@ def reconstruct_files(
         raise InputError(
             "the model found no surface (occupancy never crosses the threshold) for these inputs", ckpt
         )
-    return save_mesh(out, v, f, normals), len(v), len(f), written
+    back = invert_similarity(to_frame)  # the mesh overlays the body file it was given
+    normals = None if normals is None else rotate_normals(back, normals)
+    return save_mesh(out, apply_transform(back, v), f, normals), len(v), len(f), written
 
 
 def gradient_normals(field: Callable[[np.ndarray], np.ndarray], points: np.ndarray, eps: float) -> np.ndarray:

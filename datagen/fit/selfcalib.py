@@ -473,9 +473,13 @@ def _result(cal: _Calibration, settings: SelfCalibSettings, started: float) -> S
     return SelfCalibResult(cameras, out_body, cal.iou_before, iou_after, seconds, cal.history, offsets)
 
 
-def write_cameras(path: str | Path, result: SelfCalibResult) -> None:
-    """The recovered cameras as JSON (`Camera.to_dict()` per view, the renderer's own camera records)."""
-    atomic_write_bytes(Path(path), (json.dumps(result.to_dict(), indent=2) + "\n").encode())
+def write_cameras(path: str | Path, result: SelfCalibResult, source_to_frame: np.ndarray | None = None) -> None:
+    """The recovered cameras as JSON (`Camera.to_dict()` per view, the renderer's own camera records), with
+    `source_to_frame` (4x4) when the body fit was moved into the cameras' frame from its file's."""
+    data = result.to_dict()
+    if source_to_frame is not None:
+        data["source_to_frame"] = np.asarray(source_to_frame, dtype=np.float64).tolist()
+    atomic_write_bytes(Path(path), (json.dumps(data, indent=2) + "\n").encode())
 
 
 def _camera_gradient(

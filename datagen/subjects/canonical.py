@@ -171,6 +171,52 @@ def canonical_transform(subject: Subject, frame: FrameChoice) -> np.ndarray:
     return matrix
 
 
+def body_mesh_frame(
+    vertices: np.ndarray, path: str | Path, units: str | None = None, up: str | None = None,
+    centre: np.ndarray | None = None,
+) -> tuple[FrameChoice, np.ndarray]:
+    """A body fit given alone (`sesdf reconstruct --body`, no scan): its units and up axis (given, else guessed
+    from the body as a scan's are) and the 4x4 into the canonical frame's axes and units, y at the body's
+    bounding-box middle and x/z at `centre` (source coordinates; the pelvis where known). Without one, the file's
+    own vertical axis stays where it passes through the body's box (an export's, PIFu's and ICON's frames put the
+    image centre there), else the box's centre is taken. InputError naming `path` when the body is not a
+    person's height or lies down."""
+    v = np.asarray(vertices, dtype=np.float64)
+    up_given, units_given = up is not None, units is not None
+    up = up or guess_up(v)
+    if up not in ("y", "z") or (units or "m") not in UNIT_SCALE:
+        raise InputError(f"up '{up}' / units '{units}': up is y or z, units one of {', '.join(UNIT_SCALE)}", path)
+    linear = up_rotation(up)
+    height = float(np.ptp(v @ linear[1]))
+    units = units or guess_units(height)
+    height_m = height * UNIT_SCALE[units]
+    if not _plausible_height(height_m):
+        looks = guess_units(height)
+        if units_given and _plausible_height(height * UNIT_SCALE[looks]):
+            problem = f"--units {units} make it {height_m:.4g} m; it looks like {looks}"
+        else:
+            problem = "no unit (m, cm, mm) makes that a person's 0.2-3 m; check --up and --units"
+        raise InputError(f"body is {height:.4g} units tall along {up}: {problem}", path)
+    linear = linear * UNIT_SCALE[units]
+    moved = v @ linear.T
+    extent = np.ptp(moved, axis=0)
+    if max(extent[0], extent[2]) > MAX_LYING_RATIO * extent[1]:
+        other = "z" if up == "y" else "y"
+        raise InputError(f"body lies down with up '{up}' ({'given' if up_given else 'guessed'}: {extent[1]:.2f} m "
+                         f"tall, {max(extent[0], extent[2]):.2f} m across); give --up {other}", path)  # fmt: skip
+    lo, hi = moved.min(axis=0), moved.max(axis=0)
+    if centre is not None:
+        origin = linear @ np.asarray(centre, dtype=np.float64)
+    elif np.all((lo[[0, 2]] <= 0) & (hi[[0, 2]] >= 0)):
+        origin = np.zeros(3)
+    else:
+        origin = 0.5 * (lo + hi)
+    matrix = np.eye(4)
+    matrix[:3, :3] = linear
+    matrix[:3, 3] = [-origin[0], -0.5 * (lo[1] + hi[1]), -origin[2]]
+    return FrameChoice(units, not units_given, up, not up_given, height_m), matrix
+
+
 def fit_agreement(scan_vertices: np.ndarray, scan_faces: np.ndarray, body_vertices: np.ndarray) -> FitAgreement:
     """How well a body fit sits in its scan, both given y up in metres."""
     stride = max(1, len(body_vertices) // _FIT_SAMPLES)

@@ -142,3 +142,39 @@ def test_body_much_shorter_than_scan_is_refused():
 def test_already_canonical_subject_is_a_programming_error():
     with pytest.raises(ValueError, match="already"):
         to_canonical(to_canonical(_subject()))
+
+
+@pytest.mark.parametrize("scale,up,units", [(1.0, "y", "m"), (100.0, "z", "cm"), (1000.0, "y", "mm")])
+def test_a_lone_body_fit_gets_the_canonical_axes_and_units_and_a_centred_origin(scale, up, units):
+    from datagen.subjects.canonical import body_mesh_frame
+
+    source = _subject(scale, up, offset=(0.05, -2.0, -0.03))  # the file's vertical axis passes through the body
+    frame, matrix = body_mesh_frame(source.body.vertices, "body.ply")
+    assert (frame.units, frame.up, frame.units_guessed, frame.up_guessed) == (units, up, True, True)
+    moved = apply_transform(matrix, source.body.vertices)
+    canonical = to_canonical(source).body.vertices  # the same axes and units, y centred on the body, not a scan
+    np.testing.assert_allclose(moved - moved.mean(axis=0), canonical - canonical.mean(axis=0), atol=1e-9)
+    assert abs(moved[:, 1].min() + moved[:, 1].max()) < 1e-9
+    # The file's own axis stays: x/z are the source's, scaled; at the pelvis when one is given.
+    np.testing.assert_allclose(moved[:, [0, 2]], (source.body.vertices @ matrix[:3, :3].T)[:, [0, 2]], atol=1e-9)
+    _, at_pelvis = body_mesh_frame(source.body.vertices, "body.ply", centre=source.body.pelvis)
+    np.testing.assert_allclose(apply_transform(at_pelvis, source.body.pelvis)[[0, 2]], 0.0, atol=1e-9)
+    # A body whose file's axis misses it is centred on its box.
+    _, far = body_mesh_frame(source.body.vertices + scale * np.array([3.0, 0.0, 0.0]), "body.ply")
+    away = apply_transform(far, source.body.vertices + scale * np.array([3.0, 0.0, 0.0]))
+    np.testing.assert_allclose((away.min(axis=0) + away.max(axis=0))[[0, 2]], 0.0, atol=1e-9)
+
+
+def test_a_lone_body_fit_that_is_no_person_or_lies_down_is_refused_naming_the_file():
+    from datagen.subjects.canonical import body_mesh_frame
+
+    body = _subject(100.0, "y").body.vertices  # centimetres, y up
+    with pytest.raises(InputError, match=r"^body.ply: body is 1\d\d units tall along y: --units m make it 1\d\d m; "
+                                         "it looks like cm$"):  # fmt: skip
+        body_mesh_frame(body, "body.ply", units="m")
+    with pytest.raises(InputError, match="no unit .* makes that a person's 0.2-3 m"):
+        body_mesh_frame(body * 1e4, "body.ply")
+    with pytest.raises(InputError, match=r"lies down with up 'z' \(given: 0.\d\d m tall, 1.\d\d m across\); give --up y"):
+        body_mesh_frame(body, "body.ply", up="z")
+    with pytest.raises(InputError, match="up is y or z"):
+        body_mesh_frame(body, "body.ply", up="x")

@@ -306,14 +306,6 @@ def eval_command(
             "exact fit's points, this Gaussian noise in pixels), as sesdf reconstruct --keypoints.",
         ),
     ] = None,
-    units: Annotated[
-        Literal["m", "cm", "mm"] | None,
-        typer.Option("--units", help="Without --cameras: --body's units (default: guessed from its height)."),
-    ] = None,
-    up: Annotated[
-        Literal["y", "z"] | None,
-        typer.Option("--up", help="Without --cameras: --body's up axis (default: the longer of y and z)."),
-    ] = None,
     keypoint_weight: Annotated[
         float | None,
         typer.Option("--keypoint-weight", min=0.0, help="With --keypoint-noise: their term's weight (default 10)."),

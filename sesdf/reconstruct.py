@@ -396,7 +396,7 @@ def body_to_model_frame(
     from datagen.api import PLAUSIBLE_HEIGHT_M, apply_transform, body_mesh_frame
 
     if cameras is None:
-        return body_mesh_frame(body.vertices, path, units, up, centre=body.pelvis)[1]
+        return body_mesh_frame(body, path, units, up)[1]
     if units is not None or up is not None:
         raise InputError("--units and --up place the body for uncalibrated views; with --cameras the body is in "
                          "the cameras' frame", cameras)  # fmt: skip

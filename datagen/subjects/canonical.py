@@ -172,16 +172,15 @@ def canonical_transform(subject: Subject, frame: FrameChoice) -> np.ndarray:
 
 
 def body_mesh_frame(
-    vertices: np.ndarray, path: str | Path, units: str | None = None, up: str | None = None,
-    centre: np.ndarray | None = None,
+    body: BodyFit, path: str | Path, units: str | None = None, up: str | None = None
 ) -> tuple[FrameChoice, np.ndarray]:
     """A body fit given alone (`sesdf reconstruct --body`, no scan): its units and up axis (given, else guessed
     from the body as a scan's are) and the 4x4 into the canonical frame's axes and units, y at the body's
-    bounding-box middle and x/z at `centre` (source coordinates; the pelvis where known). Without one, the file's
-    own vertical axis stays where it passes through the body's box (an export's, PIFu's and ICON's frames put the
-    image centre there), else the box's centre is taken. InputError naming `path` when the body is not a
-    person's height or lies down."""
-    v = np.asarray(vertices, dtype=np.float64)
+    bounding-box middle and x/z at its pelvis where known. Without one, the file's own vertical axis stays where
+    it passes through the body's box (an export's, PIFu's and ICON's frames put the image centre there), else the
+    box's centre is taken. InputError naming `path` when the body is not a person's height, lies down or (a fit
+    with joints) stands upside down."""
+    v = np.asarray(body.vertices, dtype=np.float64)
     up_given, units_given = up is not None, units is not None
     up = up or guess_up(v)
     if up not in ("y", "z") or (units or "m") not in UNIT_SCALE:
@@ -204,9 +203,12 @@ def body_mesh_frame(
         other = "z" if up == "y" else "y"
         raise InputError(f"body lies down with up '{up}' ({'given' if up_given else 'guessed'}: {extent[1]:.2f} m "
                          f"tall, {max(extent[0], extent[2]):.2f} m across); give --up {other}", path)  # fmt: skip
+    direction = body_up_direction(body)
+    if direction is not None and (linear @ direction)[1] < 0:
+        raise InputError("body stands upside down (its feet are above its head): flip the file's up axis", path)
     lo, hi = moved.min(axis=0), moved.max(axis=0)
-    if centre is not None:
-        origin = linear @ np.asarray(centre, dtype=np.float64)
+    if body.pelvis is not None:
+        origin = linear @ body.pelvis
     elif np.all((lo[[0, 2]] <= 0) & (hi[[0, 2]] >= 0)):
         origin = np.zeros(3)
     else:

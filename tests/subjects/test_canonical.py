@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -149,32 +151,41 @@ def test_a_lone_body_fit_gets_the_canonical_axes_and_units_and_a_centred_origin(
     from datagen.subjects.canonical import body_mesh_frame
 
     source = _subject(scale, up, offset=(0.05, -2.0, -0.03))  # the file's vertical axis passes through the body
-    frame, matrix = body_mesh_frame(source.body.vertices, "body.ply")
+    mesh_only = replace(source.body, joints=np.zeros((0, 3)), pelvis_index=None)
+    frame, matrix = body_mesh_frame(mesh_only, "body.ply")
     assert (frame.units, frame.up, frame.units_guessed, frame.up_guessed) == (units, up, True, True)
     moved = apply_transform(matrix, source.body.vertices)
     canonical = to_canonical(source).body.vertices  # the same axes and units, y centred on the body, not a scan
     np.testing.assert_allclose(moved - moved.mean(axis=0), canonical - canonical.mean(axis=0), atol=1e-9)
     assert abs(moved[:, 1].min() + moved[:, 1].max()) < 1e-9
-    # The file's own axis stays: x/z are the source's, scaled; at the pelvis when one is given.
+    # The file's own axis stays: x/z are the source's, scaled; at the pelvis when the fit has one.
     np.testing.assert_allclose(moved[:, [0, 2]], (source.body.vertices @ matrix[:3, :3].T)[:, [0, 2]], atol=1e-9)
-    _, at_pelvis = body_mesh_frame(source.body.vertices, "body.ply", centre=source.body.pelvis)
+    _, at_pelvis = body_mesh_frame(source.body, "body.ply")
     np.testing.assert_allclose(apply_transform(at_pelvis, source.body.pelvis)[[0, 2]], 0.0, atol=1e-9)
     # A body whose file's axis misses it is centred on its box.
-    _, far = body_mesh_frame(source.body.vertices + scale * np.array([3.0, 0.0, 0.0]), "body.ply")
-    away = apply_transform(far, source.body.vertices + scale * np.array([3.0, 0.0, 0.0]))
+    far = replace(mesh_only, vertices=source.body.vertices + scale * np.array([3.0, 0.0, 0.0]))
+    away = apply_transform(body_mesh_frame(far, "body.ply")[1], far.vertices)
     np.testing.assert_allclose((away.min(axis=0) + away.max(axis=0))[[0, 2]], 0.0, atol=1e-9)
 
 
-def test_a_lone_body_fit_that_is_no_person_or_lies_down_is_refused_naming_the_file():
+def test_a_lone_body_fit_that_is_no_person_lies_down_or_stands_on_its_head_is_refused_naming_the_file():
     from datagen.subjects.canonical import body_mesh_frame
 
-    body = _subject(100.0, "y").body.vertices  # centimetres, y up
+    body = _subject(100.0, "y").body  # centimetres, y up
     with pytest.raises(InputError, match=r"^body.ply: body is 1\d\d units tall along y: --units m make it 1\d\d m; "
                                          "it looks like cm$"):  # fmt: skip
         body_mesh_frame(body, "body.ply", units="m")
     with pytest.raises(InputError, match="no unit .* makes that a person's 0.2-3 m"):
-        body_mesh_frame(body * 1e4, "body.ply")
+        body_mesh_frame(replace(body, vertices=body.vertices * 1e4), "body.ply")
     with pytest.raises(InputError, match=r"lies down with up 'z' \(given: 0.\d\d m tall, 1.\d\d m across\); give --up y"):
         body_mesh_frame(body, "body.ply", up="z")
     with pytest.raises(InputError, match="up is y or z"):
         body_mesh_frame(body, "body.ply", up="x")
+    # A fit whose joints name head and feet (SMPL's rows 15, 7, 8) tells an upside-down file.
+    joints = np.zeros((16, 3))
+    joints[15, 1], joints[[7, 8], 1] = 150.0, 5.0
+    upright = replace(body, joints=joints, model="smpl", pelvis_index=0)
+    body_mesh_frame(upright, "body.ply")
+    flipped = replace(upright, vertices=body.vertices * [1, -1, -1], joints=joints * [1, -1, -1])
+    with pytest.raises(InputError, match="^body.ply: body stands upside down"):
+        body_mesh_frame(flipped, "body.ply")

@@ -385,6 +385,9 @@ def read_cameras_frame(path: str | Path) -> np.ndarray | None:
     matrix = np.asarray(matrix, dtype=np.float64)
     if matrix.shape != (4, 4) or not np.isfinite(matrix).all():
         raise InputError(f"source_to_frame must be a finite 4x4 matrix, not shape {matrix.shape}", path)
+    gram = matrix[:3, :3].T @ matrix[:3, :3]  # s^2 I for a similarity
+    if not (np.linalg.det(matrix[:3, :3]) > 0 and np.allclose(gram, gram[0, 0] * np.eye(3), rtol=0, atol=1e-6 * gram[0, 0])):
+        raise InputError("source_to_frame must be a similarity (rotation x uniform scale, then translation)", path)
     return matrix
 
 

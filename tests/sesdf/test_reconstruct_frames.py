@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -168,3 +169,20 @@ def test_keypoints_calibrate_views_of_a_defects_subject_from_its_own_fit_files(d
     found = read_cameras(tmp_path / "kp.cameras.json", 2)
     assert float(relative_yaw_errors(found, truth).max()) < 1.5, [c.yaw_deg for c in found]  # measured 0.69
     assert max(abs(c.pitch_deg) for c in found) < 1.0
+
+
+def test_a_cameras_files_frame_must_be_a_similarity(tmp_path):
+    path = tmp_path / "cams.json"
+    assert read_cameras_frame(_json(path, [])) is None  # `sesdf export`'s list records no move
+    np.testing.assert_array_equal(read_cameras_frame(_json(path, {"cameras": [], "source_to_frame": SOURCE.tolist()})),
+                                  SOURCE)  # fmt: skip
+    for bad, needle in (([[1.0, 0.0], [0.0, 1.0]], "finite 4x4 matrix, not shape (2, 2)"),
+                        (np.diag([1.0, 2.0, 1.0, 1.0]).tolist(), "similarity"),
+                        (np.diag([1.0, 1.0, -1.0, 1.0]).tolist(), "similarity")):  # fmt: skip
+        with pytest.raises(InputError, match=re.escape(f"{path}: source_to_frame must be a {needle}")):
+            read_cameras_frame(_json(path, {"cameras": [], "source_to_frame": bad}))
+
+
+def _json(path: Path, data) -> Path:
+    path.write_text(json.dumps(data))
+    return path

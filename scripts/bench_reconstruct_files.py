@@ -3,9 +3,10 @@
 
 Per subject of a shard folder: `sesdf export` writes its views nearest --yaws (images, masks, body.obj, the true
 cameras); a simulated detector writes one OpenPose BODY_25 JSON per view (the exact fit's points projected by the
-true cameras plus --keypoint-noise px, OpenPose's integer pixel centres) and the fit's parameters go to an .npz;
-then `sesdf reconstruct` runs as a command, its cameras started from datagen's framing at yaw guesses every
-10-12 deg off the truth (random sign; `--initial-yaw-error 0,0`: at the true yaws), with `--selfcalib`, masks alone
+true cameras plus --keypoint-noise px, OpenPose's integer pixel centres; `--keypoint-bias M`: each 3D point first
+moved M metres in a random direction of its own, as a real detector's joints differ from the model's) and the fit's
+parameters go to an .npz; then `sesdf reconstruct` runs as a command, its cameras started from datagen's framing at
+yaw guesses every 10-12 deg off the truth (random sign; `--initial-yaw-error 0,0`: at the true yaws), with `--selfcalib`, masks alone
 or `--keypoints` + `--body-params`; `--pad F` frames the photos wider than datagen does (a border of F of the
 height on every side). Reported per subject: the worst relative-yaw and |pitch| error of the cameras
 file it writes, against the shard's. The mesh itself is not scored (any checkpoint serves: the cameras do not
@@ -62,7 +63,7 @@ def run_subject(args, ds, sid: str, folder: Path) -> dict:
     if args.keypoint_noise is not None:
         fit = rec.body_model()
         skeleton = BodyFit(rec.body_vertices.astype(np.float64), rec.body_faces, fit["joints"], fit["model"])
-        detected = simulated_detector(skeleton, truth, args.keypoint_noise, rng)
+        detected = simulated_detector(skeleton, truth, args.keypoint_noise, rng, bias=args.keypoint_bias)
         for k, kp in enumerate(detected):
             kp[kp[:, 2] > 0, :2] += border  # the padded image's pixels
             cmd += ["--keypoints", str(write_openpose(folder / f"view{k}_keypoints.json", kp))]
@@ -101,6 +102,9 @@ def main() -> None:
     ap.add_argument("--selfcalib", default="loose", choices=SELFCALIB_SETTINGS)
     ap.add_argument("--keypoint-noise", type=float, default=None, metavar="PX",
                     help="give simulated BODY_25 files with this pixel noise (default: masks only)")  # fmt: skip
+    ap.add_argument("--keypoint-bias", type=float, default=0.0, metavar="M",
+                    help="with --keypoint-noise: move each 3D point M metres in a random direction of its own, the "
+                    "same in every view (a detector's joints are not the body model's)")  # fmt: skip
     ap.add_argument("--pad", type=float, default=0.0, metavar="F",
                     help="pad every image and mask by F of its height on each side (the person fills less)")  # fmt: skip
     ap.add_argument("--seed", type=int, default=0)
@@ -109,7 +113,8 @@ def main() -> None:
     args.initial_yaw_error = tuple(float(x) for x in args.initial_yaw_error.split(","))
     ds = open_dataset(args.shards)
     ids = args.subjects.split(",") if args.subjects else ds.subject_ids
-    evidence = "masks" if args.keypoint_noise is None else f"masks + BODY_25 files ({args.keypoint_noise:g} px)"
+    evidence = "masks" if args.keypoint_noise is None else f"masks + BODY_25 files ({args.keypoint_noise:g} px" + (
+        f", {100 * args.keypoint_bias:g} cm bias)" if args.keypoint_bias else ")")
     print(f"bench_reconstruct_files: {len(ids)} subjects, views {args.yaws}, {evidence}, --selfcalib {args.selfcalib}, "
           f"guesses {args.initial_yaw_error[0]:g}-{args.initial_yaw_error[1]:g} deg off, padding {args.pad:g}",
           flush=True)  # fmt: skip

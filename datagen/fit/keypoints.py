@@ -114,11 +114,18 @@ def body25_points(body: BodyFit) -> np.ndarray:
     return points
 
 
-def simulated_detector(body: BodyFit, cameras, noise_px: float, rng: np.random.Generator) -> list[np.ndarray]:
+def simulated_detector(
+    body: BodyFit, cameras, noise_px: float, rng: np.random.Generator, bias: float = 0.0
+) -> list[np.ndarray]:
     """A detector's BODY_25 output, simulated for benchmarks and tests: per camera, the fit's points projected
     (our pixel convention) plus Gaussian noise of `noise_px` pixels, confidence 1; points the fit lacks as not
-    found (0, 0, 0). A real detector also guesses points hidden by clothes, as this one does."""
+    found (0, 0, 0). A real detector also guesses points hidden by clothes, as this one does. `bias` (the body's
+    units): each point is first moved this far in a random direction of its own, the same in every view, as a
+    detector's idea of a joint differs from the body model's."""
     points = body25_points(body)
+    if bias:
+        direction = rng.normal(size=points.shape)
+        points = points + bias * direction / np.linalg.norm(direction, axis=1, keepdims=True)
     found = np.isfinite(points[:, :1])
     out = []
     for camera in cameras:

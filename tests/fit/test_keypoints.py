@@ -167,3 +167,20 @@ def test_write_openpose_is_the_readers_inverse(tmp_path):
     raw = json.loads(path.read_text())["people"][0]["pose_keypoints_2d"]
     assert raw[:3] == [9.75, 10.75, 0.7] and raw[9:12] == [0.0, 0.0, 0.0]  # OpenPose's integer pixel centres
     assert np.allclose(read_openpose(path, (128, 128)), kp)
+
+
+def test_a_biased_detector_moves_each_point_the_same_3d_offset_in_every_view():
+    from datagen.core.camera import Camera
+    from datagen.fit.keypoints import simulated_detector
+
+    body = anny_body(default_params())
+    fit = BodyFit(body.vertices, body.faces, body.joints, "anny", pelvis_index=body.pelvis_index)
+    front, side = Camera(512, 512, yaw_deg=0.0, half_height=1.0), Camera(512, 512, yaw_deg=90.0, half_height=1.0)
+    exact = simulated_detector(fit, [front, side], 0.0, np.random.default_rng(0))
+    biased = simulated_detector(fit, [front, side], 0.0, np.random.default_rng(0), bias=0.03)
+    found = exact[0][:, 2] > 0
+    metres = [(b[found, :2] - e[found, :2]) * (2.0 / 512) for b, e in zip(biased, exact, strict=True)]
+    # Front: image u = x, side (camera on +x): u = -z; v runs down in both, so the heights agree.
+    np.testing.assert_allclose(metres[0][:, 1], metres[1][:, 1], atol=1e-9)
+    offset = np.c_[metres[0][:, 0], -metres[0][:, 1], -metres[1][:, 0]]
+    np.testing.assert_allclose(np.linalg.norm(offset, axis=1), 0.03, atol=1e-9)

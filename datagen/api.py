@@ -6,7 +6,7 @@
 - The camera convention: `Camera`, `framing_half_height` (docs/conventions.md).
 - Body features and surface sampling: `body_features`, `sample_surface`, `face_areas_and_normals`,
   `vertex_normals`; meshes: `read_mesh_geometry`, `read_mesh_with_normals`; body fits: `BodyFit`, a lone fit's
-  units, up axis and move into the canonical frame: `body_mesh_frame` (a person's height: `PLAUSIBLE_HEIGHT_M`);
+  units, up axis and move into the canonical frame: `body_mesh_frame` (a person's height and stance: `plausible_height`, `stance_problem`);
   4x4 similarities: `apply_transform`, `invert_similarity`, `rotate_normals`.
 - Self-calibration of cameras and body fit from views: `SelfCalibSettings`, `SelfCalibResult`,
   `loose_clothing_settings`, `selfcalibrate`, `relative_yaw_errors`, `write_cameras`; with detector keypoints:
@@ -55,13 +55,13 @@ if TYPE_CHECKING:  # imported on first use (see __getattr__)
     from datagen.sample.surface import face_areas_and_normals, sample_surface
     from datagen.shards.reader import ShardDataset
     from datagen.shards.torch_dataset import TorchShardDataset, TorchShardMapDataset, collate_records
-    from datagen.subjects.canonical import PLAUSIBLE_HEIGHT_M, body_mesh_frame
+    from datagen.subjects.canonical import FrameChoice, body_mesh_frame, plausible_height, stance_problem
     from datagen.subjects.meshio import read_mesh_geometry, read_mesh_with_normals
     from datagen.subjects.normals import vertex_normals
     from datagen.subjects.record import BodyFit, apply_transform, invert_similarity, rotate_normals
 
 _LAZY = {
-    "PLAUSIBLE_HEIGHT_M": "datagen.subjects.canonical",
+    "FrameChoice": "datagen.subjects.canonical",
     "apply_transform": "datagen.subjects.record",
     "invert_similarity": "datagen.subjects.record",
     "rotate_normals": "datagen.subjects.record",
@@ -86,6 +86,8 @@ _LAZY = {
     "relative_yaw_errors": "datagen.fit.selfcalib",
     "sample_surface": "datagen.sample.surface",
     "selfcalibrate": "datagen.fit.selfcalib",
+    "plausible_height": "datagen.subjects.canonical",
+    "stance_problem": "datagen.subjects.canonical",
     "simulated_detector": "datagen.fit.keypoints",
     "vertex_normals": "datagen.subjects.normals",
     "write_cameras": "datagen.fit.selfcalib",
@@ -98,9 +100,9 @@ __all__ = [
     "Camera",
     "ConfigError",
     "DatagenError",
+    "FrameChoice",
     "InputError",
     "OutputError",
-    "PLAUSIBLE_HEIGHT_M",
     "SelfCalibResult",
     "SelfCalibSettings",
     "ShardDataset",
@@ -123,6 +125,7 @@ __all__ = [
     "loose_clothing_settings",
     "parse_dataclass",
     "parse_numbers",
+    "plausible_height",
     "progress_bar",
     "read_mesh_geometry",
     "read_mesh_with_normals",
@@ -134,6 +137,7 @@ __all__ = [
     "sample_surface",
     "selfcalibrate",
     "simulated_detector",
+    "stance_problem",
     "version_option",
     "vertex_normals",
     "write_cameras",

@@ -109,6 +109,8 @@ def main() -> None:
                     help="pad every image and mask by F of its height on each side (the person fills less)")  # fmt: skip
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
+    if args.keypoint_bias and args.keypoint_noise is None:
+        ap.error("--keypoint-bias moves the simulated keypoints: give --keypoint-noise too")
     args.yaws = [float(y) for y in args.yaws.split(",")]
     args.initial_yaw_error = tuple(float(x) for x in args.initial_yaw_error.split(","))
     ds = open_dataset(args.shards)

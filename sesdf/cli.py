@@ -216,16 +216,20 @@ def reconstruct_command(
         calibration = selfcalib_settings(selfcalib)
         if keypoint_weight is not None:
             calibration = replace(calibration, keypoint_weight=keypoint_weight)
-        path, nv, nf, cams = reconstruct_files(
+        done = reconstruct_files(
             ckpt, images, masks, body, out, cameras, resolution, yaws, self_calibrate, calibration,
             keypoints=keypoints, body_params=body_params, body_model=body_model, smplx_model=smplx_model,
             units=units, up=up,
         )  # fmt: skip
     except DatagenError as e:
         fail(str(e))
-    if cams is not None:
-        typer.echo(f"self-calibrated {len(images)} cameras -> {cams}")
-    typer.echo(f"wrote {path} ({nv} vertices, {nf} faces)")
+    if done.body_frame is not None:
+        f = done.body_frame
+        typer.echo(f"body {body}: {f.height_m:.3f} m tall; units {f.units} ({'guessed' if f.units_guessed else 'given'}), "
+                   f"up {f.up} ({'guessed' if f.up_guessed else 'given'})")  # fmt: skip
+    if done.cameras is not None:
+        typer.echo(f"self-calibrated {len(images)} cameras -> {done.cameras}")
+    typer.echo(f"wrote {done.mesh} ({done.vertices} vertices, {done.faces} faces)")
 
 
 @app.command("eval")

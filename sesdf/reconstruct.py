@@ -32,7 +32,7 @@ from sesdf.model import SeSDFNet
 from sesdf.occlusion import view_gaps
 
 if TYPE_CHECKING:
-    from datagen.api import BodyFit, SelfCalibSettings
+    from datagen.api import BodyFit, FrameChoice, SelfCalibSettings
 
 
 @dataclass(frozen=True)
@@ -375,41 +375,53 @@ def read_cameras(path: str | Path, count: int) -> list[Camera]:
 def read_cameras_frame(path: str | Path) -> np.ndarray | None:
     """The 4x4 `source_to_frame` a cameras file records (the move of the body file into the cameras' frame that
     `sesdf reconstruct` made), or None when it records none (`sesdf export`'s: the body is already there)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("cameras file not found", path)
     try:
-        data = json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise InputError(f"cannot be read as a cameras file: {e}", path) from None
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise InputError(f"not a cameras file (a JSON list of Camera.to_dict entries): {e}", path) from None
     matrix = data.get("source_to_frame") if isinstance(data, dict) else None
     if matrix is None:
         return None
-    matrix = np.asarray(matrix, dtype=np.float64)
+    try:
+        matrix = np.asarray(matrix, dtype=np.float64)
+    except (TypeError, ValueError):
+        matrix = np.full((0,), np.nan)
     if matrix.shape != (4, 4) or not np.isfinite(matrix).all():
-        raise InputError(f"source_to_frame must be a finite 4x4 matrix, not shape {matrix.shape}", path)
+        raise InputError(f"source_to_frame must be a finite 4x4 matrix of numbers, not {json.dumps(data['source_to_frame'])[:60]}", path)
     gram = matrix[:3, :3].T @ matrix[:3, :3]  # s^2 I for a similarity
-    if not (np.linalg.det(matrix[:3, :3]) > 0 and np.allclose(gram, gram[0, 0] * np.eye(3), rtol=0, atol=1e-6 * gram[0, 0])):
+    similar = np.allclose(gram, gram[0, 0] * np.eye(3), rtol=0, atol=1e-6 * gram[0, 0])
+    if not (similar and np.linalg.det(matrix[:3, :3]) > 0 and np.allclose(matrix[3], [0, 0, 0, 1])):
         raise InputError("source_to_frame must be a similarity (rotation x uniform scale, then translation)", path)
     return matrix
 
 
 def body_to_model_frame(
     path: str | Path, body: BodyFit, cameras: str | Path | None, units: str | None, up: str | None
-) -> np.ndarray:
+) -> tuple[np.ndarray, FrameChoice | None]:
     """The 4x4 that takes the body file's coordinates to those the model and the cameras work in (see
-    `reconstruct_files`). InputError naming the file when the body cannot stand there."""
-    from datagen.api import PLAUSIBLE_HEIGHT_M, apply_transform, body_mesh_frame
+    `reconstruct_files`), and the units and up axis it took the file to have (None: the cameras file's frame).
+    InputError naming the file when the body cannot stand there."""
+    from datagen.api import body_mesh_frame, plausible_height, stance_problem
 
     if cameras is None:
-        return body_mesh_frame(body, path, units, up)[1]
+        frame, matrix = body_mesh_frame(body, path, units, up)
+        return matrix, frame
     if units is not None or up is not None:
         raise InputError("--units and --up place the body for uncalibrated views; with --cameras the body is in "
                          "the cameras' frame", cameras)  # fmt: skip
     to_frame = read_cameras_frame(cameras)
     to_frame = np.eye(4) if to_frame is None else to_frame
-    height = float(np.ptp(apply_transform(to_frame, body.vertices)[:, 1]))
-    if not PLAUSIBLE_HEIGHT_M[0] <= height <= PLAUSIBLE_HEIGHT_M[1]:
-        raise InputError(f"is {height:.4g} units tall along y in the frame of the cameras of {cameras} (metres, y "
-                         "up), not a person: give the body those cameras were found for", path)  # fmt: skip
-    return to_frame
+    framed = body.transformed(to_frame)
+    height = float(np.ptp(framed.vertices[:, 1]))
+    stance = stance_problem(framed)
+    if not plausible_height(height) or stance is not None:
+        problem = f"is {stance.how}: {stance.figure}" if stance else f"is {height:.4g} units tall along y"
+        raise InputError(f"{problem} in the frame of the cameras of {cameras} (metres, y up), not a standing "
+                         "person: give the body those cameras were found for", path)  # fmt: skip
+    return to_frame, None
 
 
 def default_cameras(
@@ -444,6 +456,14 @@ def read_image(path: str | Path, mask: bool) -> np.ndarray:
         raise InputError(f"cannot be read as an image ({e})", path) from None
 
 
+class ReconstructedFiles(NamedTuple):
+    mesh: Path
+    vertices: int
+    faces: int
+    cameras: Path | None  # what self-calibration wrote (None: cameras given, or self-calibration off)
+    body_frame: FrameChoice | None  # the units and up axis the body file was taken to have (None: --cameras')
+
+
 def reconstruct_files(
     ckpt: str | Path,
     images: list[Path],
@@ -461,9 +481,9 @@ def reconstruct_files(
     smplx_model: Path | None = None,
     units: str | None = None,
     up: str | None = None,
-) -> tuple[Path, int, int, Path | None]:
-    """The `sesdf reconstruct` command: returns the mesh path, its vertex and face counts, and the cameras
-    file that self-calibration wrote (None when `cameras` were given or `self_calibrate` is off).
+) -> ReconstructedFiles:
+    """The `sesdf reconstruct` command: the mesh path, its vertex and face counts, the cameras file that
+    self-calibration wrote and the body file's units and up axis (`ReconstructedFiles`).
 
     Without `cameras`, the views are uncalibrated (SeSDF Sec. 3.3): each starts at datagen's framing at its
     `initial_yaws` guess (default: spread evenly) and `datagen.api.selfcalibrate` recovers its camera from its
@@ -508,7 +528,7 @@ def reconstruct_files(
     body_fit = BodyFit(body_v, body_f, np.zeros((0, 3)), "mesh")
     if body_params is not None:
         body_fit = joints_from_params(body_fit, body_params, body_model, smplx_model)
-    to_frame = body_to_model_frame(body, body_fit, cameras, units, up)
+    to_frame, frame = body_to_model_frame(body, body_fit, cameras, units, up)
     body_fit = body_fit.transformed(to_frame)
     body_v = body_fit.vertices
     rgbs = [read_image(p, mask=False) for p in images]
@@ -545,7 +565,7 @@ def reconstruct_files(
         )
     back = invert_similarity(to_frame)  # the mesh overlays the body file it was given
     normals = None if normals is None else rotate_normals(back, normals)
-    return save_mesh(out, apply_transform(back, v), f, normals), len(v), len(f), written
+    return ReconstructedFiles(save_mesh(out, apply_transform(back, v), f, normals), len(v), len(f), written, frame)
 
 
 def gradient_normals(field: Callable[[np.ndarray], np.ndarray], points: np.ndarray, eps: float) -> np.ndarray:

@@ -144,7 +144,7 @@ def joints_onto(fit: BodyFit, mesh: BodyFit, where: str | Path, tolerance: float
         raise InputError(f"the body parameters give {len(fit.vertices)} vertices but the body mesh has "
                          f"{len(mesh.vertices)}: they are not one fit", where)  # fmt: skip
     matrix, residual = similarity_onto(fit.vertices, mesh.vertices)
-    height = float(np.ptp(mesh.vertices[:, 1]))
+    height = float(np.ptp(mesh.vertices, axis=0).max())  # the body's length whichever axis is up in its file
     if not residual <= tolerance * height:
         raise InputError(f"the body its parameters give is {residual:.3g} units (RMS) from the body mesh after "
                          "the best similarity: they are not one fit", where)  # fmt: skip

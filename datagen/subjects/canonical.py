@@ -77,35 +77,41 @@ def up_rotation(up: str) -> np.ndarray:
     return np.eye(3) if up == "y" else Z_UP_TO_Y_UP
 
 
+def frame_guess(vertices: np.ndarray, up: str | None, units: str | None) -> tuple[str, str, float]:
+    """The up axis and unit, each as given or else guessed from `vertices` (see the module doc), and the height
+    along that up axis in the file's units. Names are checked by the callers."""
+    up = up or guess_up(vertices)
+    height = float(np.ptp(np.asarray(vertices) @ up_rotation(up)[1]))
+    return up, units or guess_units(height), height
+
+
 def choose_frame(subject: Subject, units: str | None = None, up: str | None = None) -> FrameChoice:
     """Units and up axis: the arguments, else the manifest's (provenance), else guessed from the scan."""
     scan_path = subject.provenance.get("scan", subject.id)
+    manifest = subject.provenance.get("manifest", scan_path)
     up = up or subject.provenance.get("up") or None
-    up_guessed = up is None
-    up = up or guess_up(subject.scan.vertices)
-    if up not in ("y", "z"):
-        raise InputError(f"up axis '{up}' is not 'y' or 'z'", subject.provenance.get("manifest", scan_path))
-    height = float(np.ptp(subject.scan.vertices @ up_rotation(up)[1], axis=0))
     units = units or subject.provenance.get("units") or None
-    units_guessed = units is None
-    units = units or guess_units(height)
-    if units not in UNIT_SCALE:
-        raise InputError(f"units '{units}' are not one of {', '.join(UNIT_SCALE)}",
-                         subject.provenance.get("manifest", scan_path))
+    if up not in (None, "y", "z"):
+        raise InputError(f"up axis '{up}' is not 'y' or 'z'", manifest)
+    if units not in (None, *UNIT_SCALE):
+        raise InputError(f"units '{units}' are not one of {', '.join(UNIT_SCALE)}", manifest)
+    up_guessed, units_guessed = up is None, units is None
+    up, units, height = frame_guess(subject.scan.vertices, up, units)
     height_m = height * UNIT_SCALE[units]
-    if not _plausible_height(height_m):
+    if not plausible_height(height_m):
         if units_guessed:
             raise InputError(f"scan is {height:.4g} units tall along {up}, not a person's height in m, cm or mm; "
                              "declare units (and up) in subject.toml", scan_path)
         likely = guess_units(height)
-        advice = (f"the scan looks like {likely}; fix `units`" if _plausible_height(height * UNIT_SCALE[likely])
+        advice = (f"the scan looks like {likely}; fix `units`" if plausible_height(height * UNIT_SCALE[likely])
                   else "no unit gives a person's height; check `units` and `up`")
         raise InputError(f"declared units '{units}' give a {height_m:.4g} m tall scan (along {up}); {advice} "
-                         "in subject.toml", subject.provenance.get("manifest", scan_path))
+                         "in subject.toml", manifest)
     return FrameChoice(units, units_guessed, up, up_guessed, height_m)
 
 
-def _plausible_height(height_m: float) -> bool:
+def plausible_height(height_m: float) -> bool:
+    """Whether a height in metres is a person's (PLAUSIBLE_HEIGHT_M)."""
     low, high = PLAUSIBLE_HEIGHT_M
     return low <= height_m <= high
 
@@ -121,38 +127,51 @@ def body_up_direction(body: BodyFit) -> np.ndarray | None:
     return direction / length if length > 0 else None
 
 
-def check_upright(canonical: Subject, frame: FrameChoice) -> None:
-    """InputError unless the body fit stands along +y, i.e. the up axis (declared or guessed) is right.
+@dataclass(frozen=True)
+class Stance:
+    """Why a body does not stand upright along +y."""
 
-    A model fit's feet-to-head line must point up; a mesh fit (no joints) must not be much longer along a
-    horizontal axis than along up.
-    """
-    body = canonical.body
+    how: str  # "upside down" or "lying down"
+    figure: str  # the measurement that says so
+    lies_along: int  # the y-up axis it lies along: 0 (x) or 2 (z, where the other candidate up axis lands)
+
+
+def stance_problem(body: BodyFit, up: str = "y") -> Stance | None:
+    """None when the body fit (y up) stands along +y; else how it fails (`up`: the source's axis named in the
+    figure). A model fit's feet-to-head line must point up; a mesh fit (no joints) must not be much longer
+    along a horizontal axis than along up."""
     direction = body_up_direction(body)
-    extent = np.ptp(body.vertices, axis=0)
-    upside_down = False
     if direction is not None:
         if direction[1] >= MIN_UPRIGHT_COSINE:
-            return
-        upside_down = direction[1] <= -MIN_UPRIGHT_COSINE
-        lies_along = int(np.argmax(np.abs(direction[[0, 2]]))) * 2  # canonical x (0) or z (2)
+            return None
         angle = math.degrees(math.acos(float(np.clip(direction[1], -1.0, 1.0))))
-        figure = f"its feet-to-head line is {angle:.0f} deg from {frame.up}"
-    else:
-        lies_along = 0 if extent[0] >= extent[2] else 2
-        if extent[lies_along] <= MAX_LYING_RATIO * extent[1]:
-            return
-        figure = f"it is {extent[1]:.2f} m along {frame.up} but {extent[lies_along]:.2f} m across"
-    # Canonical z is where the other candidate axis (z for a y-up choice, y for z-up) lands.
-    other = "z" if frame.up == "y" else "y"
-    advice = f"the scan looks {other}-up" if lies_along == 2 and not upside_down else \
-        "neither y nor z stands it upright"
-    how = "upside down" if upside_down else "lying down"
+        how = "upside down" if direction[1] <= -MIN_UPRIGHT_COSINE else "lying down"
+        return Stance(how, f"its feet-to-head line is {angle:.0f} deg from {up}",
+                      int(np.argmax(np.abs(direction[[0, 2]]))) * 2)  # fmt: skip
+    extent = np.ptp(body.vertices, axis=0)
+    lies_along = 0 if extent[0] >= extent[2] else 2
+    if extent[lies_along] <= MAX_LYING_RATIO * extent[1]:
+        return None
+    return Stance("lying down", f"it is {extent[1]:.2f} m along {up} but {extent[lies_along]:.2f} m across",
+                  lies_along)  # fmt: skip
+
+
+def other_up(up: str) -> str:
+    return "z" if up == "y" else "y"
+
+
+def check_upright(canonical: Subject, frame: FrameChoice) -> None:
+    """InputError unless the body fit stands along +y, i.e. the up axis (declared or guessed) is right."""
+    stance = stance_problem(canonical.body, frame.up)
+    if stance is None:
+        return
+    advice = f"the scan looks {other_up(frame.up)}-up" if stance.lies_along == 2 and stance.how == "lying down" \
+        else "neither y nor z stands it upright"
     body_path = canonical.provenance.get("body", canonical.id)
     if frame.up_guessed:
-        raise InputError(f"body fit is {how} with up '{frame.up}' (guessed: {figure}); {advice}; "
+        raise InputError(f"body fit is {stance.how} with up '{frame.up}' (guessed: {stance.figure}); {advice}; "
                          "declare `up` in subject.toml", body_path)
-    raise InputError(f"declared up '{frame.up}' puts the body fit {how} ({figure}); {advice}; "
+    raise InputError(f"declared up '{frame.up}' puts the body fit {stance.how} ({stance.figure}); {advice}; "
                      "fix `up` in subject.toml", canonical.provenance.get("manifest", body_path))
 
 
@@ -180,43 +199,39 @@ def body_mesh_frame(
     it passes through the body's box (an export's, PIFu's and ICON's frames put the image centre there), else the
     box's centre is taken. InputError naming `path` when the body is not a person's height, lies down or (a fit
     with joints) stands upside down."""
-    v = np.asarray(body.vertices, dtype=np.float64)
-    up_given, units_given = up is not None, units is not None
-    up = up or guess_up(v)
-    if up not in ("y", "z") or (units or "m") not in UNIT_SCALE:
+    if up not in (None, "y", "z") or units not in (None, *UNIT_SCALE):
         raise InputError(f"up '{up}' / units '{units}': up is y or z, units one of {', '.join(UNIT_SCALE)}", path)
-    linear = up_rotation(up)
-    height = float(np.ptp(v @ linear[1]))
-    units = units or guess_units(height)
+    given = {"up": up is not None, "units": units is not None}
+    up, units, height = frame_guess(body.vertices, up, units)
     height_m = height * UNIT_SCALE[units]
-    if not _plausible_height(height_m):
+    if not plausible_height(height_m):
         looks = guess_units(height)
-        if units_given and _plausible_height(height * UNIT_SCALE[looks]):
+        if given["units"] and plausible_height(height * UNIT_SCALE[looks]):
             problem = f"--units {units} make it {height_m:.4g} m; it looks like {looks}"
         else:
             problem = "no unit (m, cm, mm) makes that a person's 0.2-3 m; check --up and --units"
         raise InputError(f"body is {height:.4g} units tall along {up}: {problem}", path)
-    linear = linear * UNIT_SCALE[units]
-    moved = v @ linear.T
-    extent = np.ptp(moved, axis=0)
-    if max(extent[0], extent[2]) > MAX_LYING_RATIO * extent[1]:
-        other = "z" if up == "y" else "y"
-        raise InputError(f"body lies down with up '{up}' ({'given' if up_given else 'guessed'}: {extent[1]:.2f} m "
-                         f"tall, {max(extent[0], extent[2]):.2f} m across); give --up {other}", path)  # fmt: skip
-    direction = body_up_direction(body)
-    if direction is not None and (linear @ direction)[1] < 0:
-        raise InputError("body stands upside down (its feet are above its head): flip the file's up axis", path)
-    lo, hi = moved.min(axis=0), moved.max(axis=0)
-    if body.pelvis is not None:
-        origin = linear @ body.pelvis
+    linear = np.eye(4)
+    linear[:3, :3] = up_rotation(up) * UNIT_SCALE[units]
+    moved = body.transformed(linear)
+    stance = stance_problem(moved, up)
+    if stance is not None:
+        if stance.how == "upside down":
+            advice = "turn the file 180 deg about a horizontal axis"
+        else:
+            advice = f"give --up {other_up(up)}" if stance.lies_along == 2 else "neither y nor z stands it upright"
+        raise InputError(f"body is {stance.how} with up '{up}' ({'given' if given['up'] else 'guessed'}: "
+                         f"{stance.figure}); {advice}", path)  # fmt: skip
+    lo, hi = moved.vertices.min(axis=0), moved.vertices.max(axis=0)
+    if moved.pelvis is not None:
+        origin = moved.pelvis
     elif np.all((lo[[0, 2]] <= 0) & (hi[[0, 2]] >= 0)):
         origin = np.zeros(3)
     else:
         origin = 0.5 * (lo + hi)
-    matrix = np.eye(4)
-    matrix[:3, :3] = linear
+    matrix = linear.copy()
     matrix[:3, 3] = [-origin[0], -0.5 * (lo[1] + hi[1]), -origin[2]]
-    return FrameChoice(units, not units_given, up, not up_given, height_m), matrix
+    return FrameChoice(units, not given["units"], up, not given["up"], height_m), matrix
 
 
 def fit_agreement(scan_vertices: np.ndarray, scan_faces: np.ndarray, body_vertices: np.ndarray) -> FitAgreement:

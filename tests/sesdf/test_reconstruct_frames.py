@@ -22,6 +22,7 @@ from datagen.api import (
     invert_similarity,
     joints_from_params,
     read_mesh_geometry,
+    read_mesh_with_normals,
     relative_yaw_errors,
     simulated_detector,
     write_openpose,
@@ -103,17 +104,15 @@ def test_a_centimetre_z_up_body_off_the_origin_gives_the_cameras_and_mesh_of_the
     (tmp_path / "moved_given.cameras.json").write_text(json.dumps(cams))
     meshes = {}
     for name, cameras in (("metric", "metric.cameras.json"), ("moved", "moved_given.cameras.json")):
-        out = tmp_path / f"{name}_given.ply"
-        try:
-            reconstruct_files(run, files["images"], files["masks"], bodies[name], out, cameras=tmp_path / cameras,
-                              resolution=16)  # fmt: skip
-        except InputError as e:
-            pytest.skip(f"the 1-step model found no surface: {e}")
-        meshes[name] = trimesh.load(out, process=False)
-    a, b = meshes["metric"], meshes["moved"]
-    np.testing.assert_allclose(np.asarray(b.vertices), apply_transform(SOURCE, np.asarray(a.vertices)), atol=1e-4)
-    cos = np.sum(np.asarray(b.vertex_normals) * (np.asarray(a.vertex_normals) @ SOURCE[:3, :3].T / 100), axis=1)
-    assert np.median(cos) > 0.999
+        out = tmp_path / f"{name}_given.ply"  # this 1-step model finds a surface on these views (checked)
+        reconstruct_files(run, files["images"], files["masks"], bodies[name], out, cameras=tmp_path / cameras,
+                          resolution=16)  # fmt: skip
+        meshes[name] = read_mesh_with_normals(out)  # the file's own (gradient) normals
+    (av, af, an), (bv, bf, bn) = meshes["metric"], meshes["moved"]
+    assert an is not None and bn is not None and len(av) > 20
+    np.testing.assert_array_equal(af, bf)
+    np.testing.assert_allclose(bv, apply_transform(SOURCE, av), atol=1e-4)  # centimetres
+    np.testing.assert_allclose(bn, an @ SOURCE[:3, :3].T / 100, atol=1e-4)  # turned as the file is
 
 
 def test_the_written_cameras_calibrate_the_same_body_file_again(defects_subject, tmp_path):
@@ -125,6 +124,7 @@ def test_the_written_cameras_calibrate_the_same_body_file_again(defects_subject,
     r = sesdf(*args, "--body", str(moved), "--out", str(tmp_path / "a.ply"), "--selfcalib", "quick",
               "--initial-yaws", "5")  # fmt: skip
     assert (tmp_path / "a.cameras.json").is_file(), r.stderr
+    assert "m tall; units cm (guessed), up z (guessed)" in r.stdout, r.stdout  # what the file was taken to be
     # Given back as --cameras, the file's source_to_frame takes the same body file into the cameras' frame.
     r = sesdf(*args, "--body", str(moved), "--out", str(tmp_path / "b.ply"), "--cameras", str(tmp_path / "a.cameras.json"))
     assert r.returncode == 0 or "no surface" in r.stderr, r.stderr
@@ -136,7 +136,7 @@ def test_the_written_cameras_calibrate_the_same_body_file_again(defects_subject,
     export_cams.write_text(json.dumps(json.loads(files["cameras"][0].read_text())[:1]))
     r = sesdf(*args, "--body", str(moved), "--out", str(tmp_path / "c.ply"), "--cameras", str(export_cams))
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
-    assert str(moved) in r.stderr and "in the frame of the cameras" in r.stderr and "not a person" in r.stderr
+    assert str(moved) in r.stderr and "in the frame of the cameras" in r.stderr and "not a standing person" in r.stderr
     r = sesdf(*args, "--body", str(files["body"][0]), "--out", str(tmp_path / "d.ply"), "--cameras",
               str(export_cams), "--units", "cm")  # fmt: skip
     assert r.returncode == 2 and "--units and --up place the body for uncalibrated views" in r.stderr
@@ -144,7 +144,7 @@ def test_the_written_cameras_calibrate_the_same_body_file_again(defects_subject,
     r = sesdf(*args, "--body", str(moved), "--out", str(tmp_path / "e.ply"), "--units", "m")
     assert r.returncode == 2 and "--units m make it" in r.stderr and "it looks like cm" in r.stderr, r.stderr
     r = sesdf(*args, "--body", str(moved), "--out", str(tmp_path / "e.ply"), "--up", "y")
-    assert r.returncode == 2 and "lies down with up 'y' (given" in r.stderr and "give --up z" in r.stderr, r.stderr
+    assert r.returncode == 2 and "is lying down with up 'y' (given" in r.stderr and "give --up z" in r.stderr, r.stderr
 
 
 def test_keypoints_calibrate_views_of_a_defects_subject_from_its_own_fit_files(defects_subject, tmp_path):
@@ -176,11 +176,22 @@ def test_a_cameras_files_frame_must_be_a_similarity(tmp_path):
     assert read_cameras_frame(_json(path, [])) is None  # `sesdf export`'s list records no move
     np.testing.assert_array_equal(read_cameras_frame(_json(path, {"cameras": [], "source_to_frame": SOURCE.tolist()})),
                                   SOURCE)  # fmt: skip
-    for bad, needle in (([[1.0, 0.0], [0.0, 1.0]], "finite 4x4 matrix, not shape (2, 2)"),
+    for bad, needle in (([[1.0, 0.0], [0.0, 1.0]], "finite 4x4 matrix of numbers, not [[1.0, 0.0], [0.0, 1.0]]"),
+                        ([[1, 2], [3]], "finite 4x4 matrix of numbers"), ("abc", "finite 4x4 matrix of numbers"),
+                        ({"a": 1}, "finite 4x4 matrix of numbers"),
                         (np.diag([1.0, 2.0, 1.0, 1.0]).tolist(), "similarity"),
-                        (np.diag([1.0, 1.0, -1.0, 1.0]).tolist(), "similarity")):  # fmt: skip
+                        (np.diag([1.0, 1.0, -1.0, 1.0]).tolist(), "similarity"),
+                        (np.diag([1.0, 1.0, 1.0, 2.0]).tolist(), "similarity")):  # fmt: skip
         with pytest.raises(InputError, match=re.escape(f"{path}: source_to_frame must be a {needle}")):
             read_cameras_frame(_json(path, {"cameras": [], "source_to_frame": bad}))
+
+
+def test_a_missing_or_broken_cameras_file_is_named_once(tmp_path):
+    with pytest.raises(InputError, match=f"^{re.escape(str(tmp_path / 'none.json'))}: cameras file not found$"):
+        read_cameras_frame(tmp_path / "none.json")
+    (tmp_path / "bad.json").write_text("{")
+    with pytest.raises(InputError, match="bad.json: not a cameras file"):
+        read_cameras_frame(tmp_path / "bad.json")
 
 
 def _json(path: Path, data) -> Path:

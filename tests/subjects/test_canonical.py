@@ -177,7 +177,8 @@ def test_a_lone_body_fit_that_is_no_person_lies_down_or_stands_on_its_head_is_re
         body_mesh_frame(body, "body.ply", units="m")
     with pytest.raises(InputError, match="no unit .* makes that a person's 0.2-3 m"):
         body_mesh_frame(replace(body, vertices=body.vertices * 1e4), "body.ply")
-    with pytest.raises(InputError, match=r"lies down with up 'z' \(given: 0.\d\d m tall, 1.\d\d m across\); give --up y"):
+    with pytest.raises(InputError, match=r"^body.ply: body is lying down with up 'z' \(given: it is 0.\d\d m along z but "
+                                         r"1.\d\d m across\); give --up y$"):  # fmt: skip
         body_mesh_frame(body, "body.ply", up="z")
     with pytest.raises(InputError, match="up is y or z"):
         body_mesh_frame(body, "body.ply", up="x")
@@ -187,5 +188,10 @@ def test_a_lone_body_fit_that_is_no_person_lies_down_or_stands_on_its_head_is_re
     upright = replace(body, joints=joints, model="smpl", pelvis_index=0)
     body_mesh_frame(upright, "body.ply")
     flipped = replace(upright, vertices=body.vertices * [1, -1, -1], joints=joints * [1, -1, -1])
-    with pytest.raises(InputError, match="^body.ply: body stands upside down"):
+    with pytest.raises(InputError, match=r"^body.ply: body is upside down with up 'y' \(guessed: its feet-to-head "
+                                         r"line is 180 deg from y\); turn the file 180 deg about a horizontal axis$"):
         body_mesh_frame(flipped, "body.ply")
+    # The same criteria as a subject's check: a fit's joints, not its extent, say whether it lies down.
+    lying = replace(upright, joints=joints[:, [1, 0, 2]])  # feet-to-head along x, the mesh still standing
+    with pytest.raises(InputError, match="body is lying down .* from y\\); neither y nor z stands it upright"):
+        body_mesh_frame(lying, "body.ply")

@@ -35,7 +35,7 @@ from PIL import Image
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from datagen.api import BodyFit, relative_yaw_errors, simulated_detector, write_openpose  # noqa: E402
+from datagen.api import relative_yaw_errors, simulated_detector, write_openpose  # noqa: E402
 from sesdf.config import SELFCALIB_SETTINGS  # noqa: E402
 from sesdf.data import open_dataset  # noqa: E402
 from sesdf.export import export_views  # noqa: E402
@@ -61,15 +61,14 @@ def run_subject(args, ds, sid: str, folder: Path) -> dict:
     for img, msk in zip(files["images"], files["masks"], strict=True):
         cmd += ["--images", str(img), "--masks", str(msk)]
     if args.keypoint_noise is not None:
-        fit = rec.body_model()
-        skeleton = BodyFit(rec.body_vertices.astype(np.float64), rec.body_faces, fit["joints"], fit["model"])
-        detected = simulated_detector(skeleton, truth, args.keypoint_noise, rng, bias=args.keypoint_bias)
+        fit = rec.body_fit()
+        detected = simulated_detector(fit, truth, args.keypoint_noise, rng, bias=args.keypoint_bias)
         for k, kp in enumerate(detected):
             kp[kp[:, 2] > 0, :2] += border  # the padded image's pixels
             cmd += ["--keypoints", str(write_openpose(folder / f"view{k}_keypoints.json", kp))]
         params = folder / "fit.npz"
-        np.savez(params, **fit["params"])
-        cmd += ["--body-params", str(params), "--body-model", fit["model"]]
+        np.savez(params, **fit.params)
+        cmd += ["--body-params", str(params), "--body-model", fit.model]
     started = time.perf_counter()
     r = subprocess.run(cmd, capture_output=True, text=True)
     seconds = time.perf_counter() - started

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.api import BodyFit, InputError
+from datagen.api import InputError
 from sesdf.checkpoint import atomic_write_text
 from sesdf.config import EvalConfig, ReconstructConfig
 from sesdf.data import open_dataset, perturbed_fit_count
@@ -356,10 +356,7 @@ def _calibration(
     calib = cache.get(key) if cache is not None else None
     if calib is None:
         names = [f"{sid} view at yaw {v.yaw_deg:g}" for v in group]
-        skeleton = None
-        if ecfg.keypoint_noise_px >= 0:  # the exact fit's joints, for simulated keypoints
-            fit = rec.body_model()
-            skeleton = BodyFit(rec.body_vertices.astype(np.float64), rec.body_faces, fit["joints"], fit["model"])
+        skeleton = rec.body_fit() if ecfg.keypoint_noise_px >= 0 else None  # the exact fit's joints, for keypoints
         calib = calibrate_group([v.mask for v in group], [v.camera for v in group], body_v, rec.body_faces, sid,
                                 ecfg, names, skeleton)  # fmt: skip
         if cache is not None:

@@ -355,18 +355,28 @@ def save_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray, normals
     return path
 
 
-def read_cameras(path: str | Path, count: int) -> list[Camera]:
-    """A JSON list of `Camera.to_dict()` entries (or {"cameras": [...]}), one per image."""
-    path = Path(path)
+_NOT_CAMERAS = "not a cameras file (a JSON list of Camera.to_dict entries)"
+
+
+def _cameras_json(path: Path):
     if not path.is_file():
         raise InputError("cameras file not found", path)
     try:
-        data = json.loads(path.read_text())
+        return json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise InputError(f"{_NOT_CAMERAS}: {e}", path) from None
+
+
+def read_cameras(path: str | Path, count: int) -> list[Camera]:
+    """A JSON list of `Camera.to_dict()` entries (or {"cameras": [...]}), one per image."""
+    path = Path(path)
+    data = _cameras_json(path)
+    try:
         if isinstance(data, dict):
             data = data["cameras"]
         cameras = [Camera.from_dict(d) for d in data]
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
-        raise InputError(f"not a cameras file (a JSON list of Camera.to_dict entries): {e}", path) from None
+    except (KeyError, TypeError, ValueError) as e:
+        raise InputError(f"{_NOT_CAMERAS}: {e}", path) from None
     if len(cameras) != count:
         raise InputError(f"has {len(cameras)} cameras for {count} images", path)
     return cameras
@@ -376,12 +386,7 @@ def read_cameras_frame(path: str | Path) -> np.ndarray | None:
     """The 4x4 `source_to_frame` a cameras file records (the move of the body file into the cameras' frame that
     `sesdf reconstruct` made), or None when it records none (`sesdf export`'s: the body is already there)."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError("cameras file not found", path)
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise InputError(f"not a cameras file (a JSON list of Camera.to_dict entries): {e}", path) from None
+    data = _cameras_json(path)
     matrix = data.get("source_to_frame") if isinstance(data, dict) else None
     if matrix is None:
         return None
@@ -390,7 +395,8 @@ def read_cameras_frame(path: str | Path) -> np.ndarray | None:
     except (TypeError, ValueError):
         matrix = np.full((0,), np.nan)
     if matrix.shape != (4, 4) or not np.isfinite(matrix).all():
-        raise InputError(f"source_to_frame must be a finite 4x4 matrix of numbers, not {json.dumps(data['source_to_frame'])[:60]}", path)
+        given = json.dumps(data["source_to_frame"])[:60]
+        raise InputError(f"source_to_frame must be a finite 4x4 matrix of numbers, not {given}", path)
     gram = matrix[:3, :3].T @ matrix[:3, :3]  # s^2 I for a similarity
     similar = np.allclose(gram, gram[0, 0] * np.eye(3), rtol=0, atol=1e-6 * gram[0, 0])
     if not (similar and np.linalg.det(matrix[:3, :3]) > 0 and np.allclose(matrix[3], [0, 0, 0, 1])):

@@ -20,6 +20,7 @@ from datagen.core import encode
 from datagen.core.camera import Camera
 from datagen.core.errors import InputError
 from datagen.shards import layout
+from datagen.subjects.record import BodyFit
 
 
 @dataclass(frozen=True)
@@ -119,6 +120,13 @@ class SubjectRecord:
             "source_to_canonical": b["source_to_canonical"],
             "params": {k[len("param_") :]: v for k, v in b.items() if k.startswith("param_")},
         }
+
+    def body_fit(self) -> BodyFit:
+        """The exact fit as a BodyFit (canonical frame; joints and model as stored), e.g. for keypoints on it."""
+        b = self.body_model()
+        pelvis = b["pelvis_index"]
+        return BodyFit(self.body_vertices.astype(np.float64), self.body_faces, b["joints"], b["model"], b["params"],
+                       None if pelvis < 0 else pelvis)  # fmt: skip
 
     @property
     def has_scan(self) -> bool:

@@ -201,12 +201,12 @@ def body_mesh_frame(
     with joints) stands upside down."""
     if up not in (None, "y", "z") or units not in (None, *UNIT_SCALE):
         raise InputError(f"up '{up}' / units '{units}': up is y or z, units one of {', '.join(UNIT_SCALE)}", path)
-    given = {"up": up is not None, "units": units is not None}
+    up_given, units_given = up is not None, units is not None
     up, units, height = frame_guess(body.vertices, up, units)
     height_m = height * UNIT_SCALE[units]
     if not plausible_height(height_m):
         looks = guess_units(height)
-        if given["units"] and plausible_height(height * UNIT_SCALE[looks]):
+        if units_given and plausible_height(height * UNIT_SCALE[looks]):
             problem = f"--units {units} make it {height_m:.4g} m; it looks like {looks}"
         else:
             problem = "no unit (m, cm, mm) makes that a person's 0.2-3 m; check --up and --units"
@@ -220,7 +220,7 @@ def body_mesh_frame(
             advice = "turn the file 180 deg about a horizontal axis"
         else:
             advice = f"give --up {other_up(up)}" if stance.lies_along == 2 else "neither y nor z stands it upright"
-        raise InputError(f"body is {stance.how} with up '{up}' ({'given' if given['up'] else 'guessed'}: "
+        raise InputError(f"body is {stance.how} with up '{up}' ({'given' if up_given else 'guessed'}: "
                          f"{stance.figure}); {advice}", path)  # fmt: skip
     lo, hi = moved.vertices.min(axis=0), moved.vertices.max(axis=0)
     if moved.pelvis is not None:
@@ -231,7 +231,7 @@ def body_mesh_frame(
         origin = 0.5 * (lo + hi)
     matrix = linear.copy()
     matrix[:3, 3] = [-origin[0], -0.5 * (lo[1] + hi[1]), -origin[2]]
-    return FrameChoice(units, not given["units"], up, not given["up"], height_m), matrix
+    return FrameChoice(units, not units_given, up, not up_given, height_m), matrix
 
 
 def fit_agreement(scan_vertices: np.ndarray, scan_faces: np.ndarray, body_vertices: np.ndarray) -> FitAgreement:

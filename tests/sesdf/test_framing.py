@@ -4,7 +4,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from datagen.api import BodyFit, SelfCalibSettings, keypoint_calibration, simulated_detector
+from datagen.api import SelfCalibSettings, keypoint_calibration, simulated_detector
 from sesdf.data import open_dataset
 from sesdf.evaluate import nearest_views
 from sesdf.framing import framed_to_keypoints, framed_to_masks
@@ -18,8 +18,7 @@ def views_of(shards, subject="synth_0001", yaws=(0.0, 90.0, 225.0)):
 
 def test_exact_keypoints_give_the_true_scale_and_height_whatever_the_yaw_guess(tiny_shards):
     rec, truth, _ = views_of(tiny_shards)
-    fit = rec.body_model()
-    body = BodyFit(rec.body_vertices.astype(np.float64), rec.body_faces, fit["joints"], fit["model"])
+    body = rec.body_fit()
     points, _, keypoints = keypoint_calibration(body, simulated_detector(body, truth, 0.0, np.random.default_rng(0)),
                                                 SelfCalibSettings())  # fmt: skip
     # 11 degrees off in yaw, 20% off in scale, 5 cm off in height.

@@ -33,6 +33,11 @@ def test_random_access_returns_exactly_what_was_written(tmp_path):
     for name, value in want["params"].items():
         assert body["params"][name].dtype == np.float64
         np.testing.assert_array_equal(body["params"][name], value)
+    fit = rec.body_fit()  # the same, as a BodyFit
+    assert (fit.model, fit.pelvis_index, fit.vertices.dtype) == ("smplx", 0, np.float64)
+    np.testing.assert_array_equal(fit.vertices, rec.body_vertices)
+    np.testing.assert_array_equal(fit.joints, body["joints"])
+    assert sorted(fit.params) == ["betas", "body_pose", "scale"]
     assert rec.has_scan
     scan = rec.scan()
     assert scan.faces.dtype == np.int64 and scan.vertices.dtype == np.float64
